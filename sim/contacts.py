@@ -83,12 +83,31 @@ class ContactLog:
         }
 
     def impacts(self, min_approach_speed_mps: float = 0.05) -> list[Impact]:
-        """Steps in which the object struck a surface faster than `min_approach_speed_mps`, in time order."""
-        out = []
+        """Collisions faster than `min_approach_speed_mps`, in time order.
+
+        Bullet resolves a collision over a few steps (the object keeps approaching while the solver removes the
+        penetration), so consecutive steps on the same surface that all approach faster than the threshold form one
+        impact: their impulses add up, the position is their impulse-weighted mean, and the approach speed and time
+        are those of the first step.
+        """
+        out: list[Impact] = []
+        last_row = {}
         for i in range(len(self)):
-            if self.approach_speed_mps[i] >= min_approach_speed_mps and self.normal_impulse_Ns[i] > 0.0:
+            if self.approach_speed_mps[i] < min_approach_speed_mps or self.normal_impulse_Ns[i] <= 0.0:
+                continue
+            surface = self.surface[i]
+            j = last_row.get(surface)
+            continuing = (j is not None and out and out[-1].surface == surface
+                          and abs(self.t_s[i] - self.t_s[j] - self.time_step_s) < 1e-9)
+            if continuing:
+                prev = out[-1]
+                total = prev.impulse_Ns + self.normal_impulse_Ns[i]
+                pos = (prev.position_m * prev.impulse_Ns + self.position_m[i] * self.normal_impulse_Ns[i]) / total
+                out[-1] = Impact(prev.t_s, pos, total, prev.approach_speed_mps, surface)
+            else:
                 out.append(Impact(self.t_s[i], self.position_m[i], self.normal_impulse_Ns[i],
-                                  self.approach_speed_mps[i], self.surface[i]))
+                                  self.approach_speed_mps[i], surface))
+            last_row[surface] = i
         return out
 
     def sliding(self, min_slip_speed_mps: float = 0.01) -> np.ndarray:

@@ -9,9 +9,6 @@ class ScenarioError(SimError, ValueError):
     """A scenario (or robot description) file has an unknown key, a wrong type or an out-of-range value."""
 
 
-class RobotDescriptionError(ScenarioError):
-    """robots/<arm>.yaml or the URDF it names is missing or inconsistent."""
-
 
 class ReleasePoseError(SimError):
     """No arm configuration holds the object at the requested release point with the camera looking down."""

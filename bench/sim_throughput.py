@@ -1,0 +1,45 @@
+"""Wall time per simulated drop with all sensors (both cameras rendered, 7-channel audio), on one core.
+
+    python bench/sim_throughput.py [--scenario cube_30cm] [--drops 10]
+
+Prints, for 320x240 and 640x480 rendering, the median wall time per 3 s drop, its parts (world set-up, physics,
+rendering, audio synthesis) and the real-time factor (simulated seconds per wall second). Target: at most 1.5 s per
+drop at 320x240. Run it on an otherwise idle machine; it uses one process.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import statistics
+
+from sim.drop import simulate_drop
+from sim.scenario import load_scenario
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="cube_30cm")
+    parser.add_argument("--drops", type=int, default=10, help="drops per resolution (default 10)")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    base = load_scenario(args.scenario)
+    print(f"scenario {base.name}, {args.drops} drops per resolution, seeds 0..{args.drops - 1}, one process")
+    print(f"{'render':>9} {'total s':>8} {'setup':>6} {'physics':>8} {'render':>7} {'audio':>6} {'RTF':>6}")
+    for w, h in ((320, 240), (640, 480)):
+        sc = base.replace(wrist_camera=dataclasses.replace(base.wrist_camera, width=w, height=h),
+                          ceiling_camera=dataclasses.replace(base.ceiling_camera, width=w, height=h))
+        simulate_drop(sc, seed=10_000)  # warm-up: imports, caches, marker textures
+        parts = {k: [] for k in ("total", "setup", "physics", "render", "audio")}
+        for seed in range(args.drops):
+            rec = simulate_drop(sc, seed)
+            for k in parts:
+                parts[k].append(rec.timings_s[k])
+        med = {k: statistics.median(v) for k, v in parts.items()}
+        rtf = sc.physics.duration_s / med["total"]
+        print(f"{w}x{h:<5} {med['total']:8.3f} {med['setup']:6.3f} {med['physics']:8.3f} {med['render']:7.3f} "
+              f"{med['audio']:6.3f} {rtf:6.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Bundled drop scenarios (YAML). Load them with `sim.scenario.load_scenario`."""

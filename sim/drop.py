@@ -1,0 +1,212 @@
+"""One simulated drop with all sensors, and the `python -m sim.drop` command that writes it to a folder.
+
+    python -m sim.drop scenarios/cube_30cm.yaml --seed 0 --out out/drop0
+
+writes wrist.mp4, ceiling.mp4, audio.wav (7 channels, 48 kHz, float32), trajectory.csv (t_s, x_m, y_m, z_m of the
+object's centre per physics step), contacts.csv, path.png (top-down path with the wrist camera's initial view) and
+summary.json.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.audio.synth import AudioClip, synthesize_drop_audio
+from sim.cameras import PinholeCamera
+from sim.contacts import ContactLog, Impact
+from sim.errors import SimError
+from sim.scenario import Scenario, load_scenario
+from sim.world import DropWorld, ReleaseDisturbance
+
+CAMERAS = ("wrist", "ceiling")
+
+
+@dataclass
+class DropRecord:
+    """Everything one drop produced. Times are sim seconds with the release at t = 0.
+
+    Attributes:
+        frame_times_s: (T,) render time of each video frame; wrist_frames / ceiling_frames: (T, H, W, 3) uint8 RGB
+            or None when that camera was not rendered.
+        t_s: (N,) physics-step times; position_m: (N, 3) object centre; quaternion_xyzw: (N, 4).
+        release_camera: the wrist camera model at the release pose; ceiling_camera: the ceiling camera model.
+        audio: the 7-channel clip or None.
+        rest_time_s: when the object came to rest (None: not within the duration).
+        left_table / hit_robot: the object fell off the table / touched the arm after the release.
+    """
+
+    scenario: Scenario
+    seed: int
+    disturbance: ReleaseDisturbance
+    frame_times_s: np.ndarray
+    wrist_frames: np.ndarray | None
+    ceiling_frames: np.ndarray | None
+    t_s: np.ndarray
+    position_m: np.ndarray
+    quaternion_xyzw: np.ndarray
+    contacts: ContactLog
+    audio: AudioClip | None
+    release_camera: PinholeCamera
+    ceiling_camera: PinholeCamera
+    rest_time_s: float | None
+    left_table: bool
+    hit_robot: bool
+    boards: list = field(default_factory=list)
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def end_position_m(self) -> np.ndarray:
+        return self.position_m[-1]
+
+    @property
+    def first_impact(self) -> Impact | None:
+        impacts = self.contacts.impacts()
+        return impacts[0] if impacts else None
+
+    @property
+    def travel_after_first_impact_m(self) -> float:
+        """Straight-line xy distance from the first impact's contact point to where the object came to rest (m)."""
+        first = self.first_impact
+        if first is None:
+            return 0.0
+        return float(np.linalg.norm(self.end_position_m[:2] - first.position_m[:2]))
+
+    @property
+    def path_length_after_first_impact_m(self) -> float:
+        """Length of the centre's xy path from the first impact to the end (m)."""
+        first = self.first_impact
+        if first is None:
+            return 0.0
+        xy = self.position_m[self.t_s >= first.t_s - 1e-12, :2]
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+
+    @property
+    def ends_outside_wrist_view(self) -> bool:
+        """The object's resting centre lies outside the wrist camera's initial image."""
+        return not bool(self.release_camera.in_view(self.end_position_m[None])[0])
+
+    @property
+    def ever_left_wrist_view(self) -> bool:
+        """The object's centre was outside the wrist camera's initial image at some time after the release."""
+        return not bool(self.release_camera.in_view(self.position_m).all())
+
+
+def drop_seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent generators for the release disturbances and for the audio of drop `seed`."""
+    ss = np.random.SeedSequence([int(seed), 0x0D20])
+    release_ss, audio_ss = ss.spawn(2)
+    return np.random.default_rng(release_ss), np.random.default_rng(audio_ss)
+
+
+def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAMERAS, audio: bool = True) -> DropRecord:
+    """Run one seeded drop of `scenario` and record its sensors.
+
+    Frames are depth-composited (see sim.rendering); once the object is at rest every later frame equals the last.
+
+    Args:
+        cameras: which cameras to render, from CAMERAS.
+        audio: synthesise the microphone array's clip.
+    """
+    unknown = [c for c in cameras if c not in CAMERAS]
+    if unknown:
+        raise ValueError(f"unknown camera {unknown[0]!r}; valid cameras are {', '.join(CAMERAS)}")
+    t_start = time.perf_counter()
+    # A fresh world per drop: Bullet keeps solver caches between steps, so reusing one would tie a drop to its
+    # predecessors and break seed reproducibility.
+    with DropWorld(scenario) as world:
+        return _run(world, scenario, seed, cameras, audio, t_start)
+
+
+def _run(world: DropWorld, scenario: Scenario, seed: int, cameras, audio: bool, t_start: float) -> DropRecord:
+    ph = scenario.physics
+    rng_release, rng_audio = drop_seeds(seed)
+    disturbance = world.prepare_release(rng_release)
+    world.release()
+    wrist_cam, ceiling_cam = world.release_camera, world.ceiling_camera
+    t_built = time.perf_counter()
+
+    n_steps = int(round(ph.duration_s / ph.time_step_s))
+    fps = scenario.wrist_camera.fps
+    n_frames = int(round(ph.duration_s * fps))
+    frame_step = [int(round(k / fps / ph.time_step_s)) for k in range(n_frames)]
+
+    t_s = np.empty(n_steps + 1)
+    pos = np.empty((n_steps + 1, 3))
+    quat = np.empty((n_steps + 1, 4))
+    frames = {c: [] for c in cameras}
+    render_s = 0.0
+    state = world.object_state()
+    t_s[0], pos[0], quat[0] = 0.0, state.position_m, state.quaternion_xyzw
+    frame_times = []
+    k_frame = 0
+    settled_step = None
+    for n in range(n_steps + 1):
+        if n > 0:
+            if settled_step is None:
+                state = world.step()
+                if world.at_rest and world.time_s >= world.rest_time_s + ph.rest_hold_s:
+                    settled_step = n
+            t_s[n] = n * ph.time_step_s
+            pos[n], quat[n] = state.position_m, state.quaternion_xyzw
+        while k_frame < n_frames and frame_step[k_frame] == n:
+            t0 = time.perf_counter()
+            frame_times.append(n * ph.time_step_s)
+            static = settled_step is not None and k_frame > 0
+            for name, cam in (("wrist", wrist_cam), ("ceiling", ceiling_cam)):
+                if name in cameras:
+                    frames[name].append(frames[name][-1] if static else world.render(cam))
+            render_s += time.perf_counter() - t0
+            k_frame += 1
+    t_physics = time.perf_counter()
+
+    clip = None
+    if audio:
+        clip = synthesize_drop_audio(world.contacts, scenario.audio, scenario.microphones,
+                                     world.geometry.mass_kg, world.motor_positions_m(), rng_audio)
+    t_end = time.perf_counter()
+    left_table = bool(pos[-1, 2] < -scenario.table.thickness_m) or not world.on_table(pos[-1])
+    return DropRecord(
+        scenario=scenario, seed=int(seed), disturbance=disturbance, frame_times_s=np.asarray(frame_times),
+        wrist_frames=np.stack(frames["wrist"]) if "wrist" in cameras else None,
+        ceiling_frames=np.stack(frames["ceiling"]) if "ceiling" in cameras else None,
+        t_s=t_s, position_m=pos, quaternion_xyzw=quat, contacts=world.contacts, audio=clip,
+        release_camera=wrist_cam, ceiling_camera=ceiling_cam, rest_time_s=world.rest_time_s,
+        left_table=left_table, hit_robot=world.hit_robot, boards=list(world.boards),
+        timings_s={"setup": t_built - t_start, "physics": t_physics - t_built - render_s, "render": render_s,
+                   "audio": t_end - t_physics, "total": t_end - t_start})
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.drop", description="Simulate one drop and write its files.")
+    parser.add_argument("scenario", help="scenario YAML path or bundled name (cube_30cm, cube_35cm, prism_30cm)")
+    parser.add_argument("--seed", type=int, default=0, help="drop seed (default 0)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    parser.add_argument("--no-video", action="store_true", help="skip rendering and the videos")
+    args = parser.parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        from sim.export import write_drop
+
+        record = simulate_drop(scenario, args.seed, cameras=() if args.no_video else CAMERAS)
+        files = write_drop(record, args.out)
+    except (SimError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t = record.timings_s
+    print(f"drop {scenario.name} seed {args.seed}: {len(record.contacts.impacts())} impacts, "
+          f"rest at {record.rest_time_s if record.rest_time_s is not None else float('nan'):.2f} s, "
+          f"travel after first impact {100 * record.travel_after_first_impact_m:.1f} cm, "
+          f"ends {'outside' if record.ends_outside_wrist_view else 'inside'} the wrist view; "
+          f"{t['total']:.2f} s wall")
+    for f in files:
+        print(f"  wrote {f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""Writing one drop to a folder: videos, 7-channel WAV, true trajectory, contacts, a top-down plot and a summary."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _atomic_path(path: Path):
+    """A temporary sibling of `path` to write to before an atomic rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_video(frames: np.ndarray, fps: float, path: Path) -> Path:
+    """Write (T, H, W, 3) uint8 RGB frames as an MP4 (MPEG-4 part 2, OpenCV's built-in encoder)."""
+    import cv2
+
+    path = Path(path)
+    tmp = _atomic_path(path)
+    h, w = frames.shape[1:3]
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+    if not writer.isOpened():
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"{path}: OpenCV could not open an MP4 writer")
+    for f in frames:
+        writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+    writer.release()
+    os.replace(tmp, path)
+    return path
+
+
+def write_wav(samples: np.ndarray, sample_rate: int, path: Path) -> Path:
+    """Write (C, N) float32 full-scale samples as a C-channel 32-bit float WAV (samples x channels on disk)."""
+    from scipy.io import wavfile
+
+    path = Path(path)
+    tmp = _atomic_path(path)
+    wavfile.write(tmp, int(sample_rate), np.ascontiguousarray(samples.T.astype(np.float32)))
+    os.replace(tmp, path)
+    return path
+
+
+def write_trajectory_csv(t_s: np.ndarray, position_m: np.ndarray, path: Path) -> Path:
+    path = Path(path)
+    tmp = _atomic_path(path)
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "x_m", "y_m", "z_m"])
+        for t, p in zip(t_s, position_m):
+            w.writerow([f"{t:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}"])
+    os.replace(tmp, path)
+    return path
+
+
+def write_contacts_csv(contacts, path: Path) -> Path:
+    path = Path(path)
+    a = contacts.arrays()
+    tmp = _atomic_path(path)
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "x_m", "y_m", "z_m", "normal_impulse_Ns", "approach_speed_mps", "slip_speed_mps",
+                    "surface", "new_contact"])
+        for i in range(len(contacts)):
+            p = a["position_m"][i]
+            w.writerow([f"{a['t_s'][i]:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}",
+                        f"{a['normal_impulse_Ns'][i]:.6g}", f"{a['approach_speed_mps'][i]:.6g}",
+                        f"{a['slip_speed_mps'][i]:.6g}", a["surface"][i], int(a["new_contact"][i])])
+    os.replace(tmp, path)
+    return path
+
+
+def plot_path(record, path: Path) -> Path:
+    """Top-down PNG: table, robot base, microphone array, the object's path, impacts and the wrist camera's view."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    from sim.audio.mic_array import mic_positions_m
+
+    sc = record.scenario
+    fig, ax = plt.subplots(figsize=(7, 5.4), dpi=120)
+    tx, ty = sc.table.center_xy_m
+    lx, ly = sc.table.size_m
+    ax.add_patch(Rectangle((tx - lx / 2, ty - ly / 2), lx, ly, fc="#e8dcc8", ec="#8a7350", lw=1.5, label="table"))
+    ax.add_patch(Circle((0, 0), 0.07, fc="#555", ec="k", label="robot base"))
+    view = record.release_camera.footprint_on_plane(0.0)
+    ax.add_patch(Polygon(view, closed=True, fill=False, ec="tab:blue", lw=1.5, ls="--",
+                         label="wrist camera initial view"))
+    mics = mic_positions_m(sc.microphones)
+    ax.plot(mics[:, 0], mics[:, 1], "k.", ms=4, label="microphones")
+    xy = record.position_m[:, :2]
+    ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:red", lw=1.2, label="object centre path")
+    impacts = record.contacts.impacts()
+    if impacts:
+        ip = np.array([i.position_m for i in impacts])
+        ax.plot(ip[:, 0], ip[:, 1], "x", color="tab:orange", ms=6, label=f"impacts ({len(impacts)})")
+    ax.plot(*xy[0], "o", color="tab:green", ms=6, label="release")
+    ax.plot(*xy[-1], "s", color="tab:red", ms=7, label="end")
+    ax.set_aspect("equal")
+    pad = 0.05
+    ax.set_xlim(min(tx - lx / 2, -0.1) - pad, tx + lx / 2 + pad)
+    ax.set_ylim(ty - ly / 2 - pad, ty + ly / 2 + pad)
+    ax.set_xlabel("world x (m)")
+    ax.set_ylabel("world y (m)")
+    ax.set_title(f"{sc.name}, seed {record.seed}: travel after first impact "
+                 f"{100 * record.travel_after_first_impact_m:.1f} cm")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = _atomic_path(path)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def drop_summary(record) -> dict:
+    """JSON-ready facts of one drop."""
+    first = record.first_impact
+    return {
+        "scenario": record.scenario.name,
+        "seed": record.seed,
+        "object_mass_kg": record.scenario.object.mass_kg,
+        "impacts": len(record.contacts.impacts()),
+        "first_impact": None if first is None else {
+            "t_s": first.t_s, "position_m": list(map(float, first.position_m)), "impulse_Ns": first.impulse_Ns,
+            "approach_speed_mps": first.approach_speed_mps, "surface": first.surface},
+        "rest_time_s": record.rest_time_s,
+        "end_position_m": list(map(float, record.end_position_m)),
+        "travel_after_first_impact_m": record.travel_after_first_impact_m,
+        "path_length_after_first_impact_m": record.path_length_after_first_impact_m,
+        "ends_outside_wrist_view": record.ends_outside_wrist_view,
+        "ever_left_wrist_view": record.ever_left_wrist_view,
+        "left_table": record.left_table,
+        "hit_robot": record.hit_robot,
+        "audio_start_time_s": None if record.audio is None else record.audio.start_time_s,
+        "release": {
+            "linear_velocity_mps": list(map(float, record.disturbance.linear_velocity_mps)),
+            "angular_velocity_rad_s": list(map(float, record.disturbance.angular_velocity_rad_s)),
+            "tilt_deg": float(np.degrees(record.disturbance.tilt_rad)),
+            "yaw_deg": float(np.degrees(record.disturbance.yaw_rad)),
+        },
+        "T_world_wrist_camera": record.release_camera.T_world_cam.tolist(),
+        "timings_s": record.timings_s,
+    }
+
+
+def write_drop(record, out_dir: Path) -> list[Path]:
+    """Write every file of one drop into `out_dir` (created); each file is written atomically."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    fps = record.scenario.wrist_camera.fps
+    if record.wrist_frames is not None:
+        files.append(write_video(record.wrist_frames, fps, out / "wrist.mp4"))
+    if record.ceiling_frames is not None:
+        files.append(write_video(record.ceiling_frames, record.scenario.ceiling_camera.fps, out / "ceiling.mp4"))
+    if record.audio is not None:
+        files.append(write_wav(record.audio.samples, record.audio.sample_rate, out / "audio.wav"))
+    files.append(write_trajectory_csv(record.t_s, record.position_m, out / "trajectory.csv"))
+    files.append(write_contacts_csv(record.contacts, out / "contacts.csv"))
+    files.append(plot_path(record, out / "path.png"))
+    summary = out / "summary.json"
+    tmp = _atomic_path(summary)
+    tmp.write_text(json.dumps(drop_summary(record), indent=2))
+    os.replace(tmp, summary)
+    files.append(summary)
+    return files

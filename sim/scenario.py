@@ -1,0 +1,204 @@
+"""Scenarios: every parameter of a simulated drop, validated on load.
+
+A scenario YAML has the sections below; any key left out takes its default. Unknown keys, wrong types and out-of-range
+values raise `ScenarioError` naming the dotted key and the valid choices. Angles in scenario files are in degrees
+(`_deg`), everything else in SI units named by the suffix.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+from sim.audio.config import AudioConfig, MicArrayConfig
+from sim.config import bounded, from_mapping, to_mapping
+from sim.errors import ScenarioError
+from sim.markers import MarkerConfig
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    """The dropped object. A prism is the cube cut in half along a vertical diagonal plane."""
+
+    shape: Literal["cube", "prism"] = "cube"
+    size_m: float = bounded(0.03, 0.01, 0.10)
+    # Wood at 600-750 kg/m^3 (the paper gives no mass): 680 kg/m^3 makes the 3 cm cube 18.4 g.
+    density_kg_m3: float = bounded(680.0, 100.0, 2000.0)
+    color_rgba: tuple[float, ...] = bounded((0.8, 0.05, 0.05, 1.0), 0.0, 1.0, length=4)
+    # Per-object contact values; the table carries mu = 1, e = 1, rolling 0 so these are the effective products.
+    lateral_friction: float = bounded(0.3, 0.0, 2.0)
+    restitution: float = bounded(0.53, 0.0, 0.95)
+    rolling_friction: float = bounded(0.0005, 0.0, 0.1)
+    spinning_friction: float = bounded(0.0005, 0.0, 0.1)
+
+    @property
+    def volume_m3(self) -> float:
+        return self.size_m ** 3 * (0.5 if self.shape == "prism" else 1.0)
+
+    @property
+    def mass_kg(self) -> float:
+        return self.density_kg_m3 * self.volume_m3
+
+
+# Defaults of the object's contact values and of the release disturbances were calibrated together at the
+# 1 ms step (docs/drop_statistics.md): over 200 seeded cube_30cm drops, median travel after the first impact
+# 23.6 cm, 58 % end outside the wrist camera's initial view, none leave the table, all at rest within 1 s.
+@dataclass(frozen=True)
+class ReleaseConfig:
+    """Where the arm releases the object, and the gripper-friction disturbances drawn per seed.
+
+    Disturbances: lateral velocity (vx, vy) each ~ N(0, lateral_speed_std_mps); a tumbling spin about a uniformly
+    random horizontal axis with magnitude |N(spin_mean_rad_s, spin_std_rad_s)| (pads that let go unevenly drag the
+    object's sides, a torque about a horizontal axis) plus a spin about the vertical ~ N(0, spin_vertical_std_rad_s);
+    tilt about a uniformly random horizontal axis by an angle ~ N(0, tilt_std_deg); object yaw in the gripper
+    ~ N(0, yaw_std_deg).
+    """
+
+    height_m: float = bounded(0.30, 0.05, 0.60)  # the object's lowest point above the table at release
+    xy_m: tuple[float, ...] = bounded((0.50, 0.0), -1.0, 1.0, length=2)  # object centre in the world frame
+    arm_yaw_deg: float = bounded(0.0, -180.0, 180.0)  # camera-looking-down pose yaw about the vertical
+    lateral_speed_std_mps: float = bounded(0.05, 0.0, 1.0)
+    spin_mean_rad_s: float = bounded(3.2, 0.0, 50.0)
+    spin_std_rad_s: float = bounded(0.8, 0.0, 20.0)
+    spin_vertical_std_rad_s: float = bounded(1.0, 0.0, 20.0)
+    tilt_std_deg: float = bounded(6.0, 0.0, 45.0)
+    yaw_std_deg: float = bounded(5.0, 0.0, 180.0)
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    """The table: a box whose top is the world plane z = 0; the floor lies `height_m` below it."""
+
+    size_m: tuple[float, ...] = bounded((1.4, 1.0), 1.2, 5.0, length=2)  # issue minimum 1.2 x 0.8
+    center_xy_m: tuple[float, ...] = bounded((0.45, 0.0), -2.0, 2.0, length=2)
+    thickness_m: float = bounded(0.025, 0.005, 0.2)
+    height_m: float = bounded(0.75, 0.3, 1.5)
+    color_rgba: tuple[float, ...] = bounded((0.72, 0.62, 0.48, 1.0), 0.0, 1.0, length=4)
+    # Bullet multiplies the two bodies' values: unity here lets the object's values act as the pair's values.
+    lateral_friction: float = bounded(1.0, 0.0, 2.0)
+    restitution: float = bounded(1.0, 0.0, 1.0)
+
+    def validate(self) -> None:
+        if self.size_m[1] < 0.8:
+            raise ScenarioError(f"table.size_m: width {self.size_m[1]} m is below the 0.8 m minimum")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Fixed-step simulation. Bounce travel depends on the step: calibrate disturbances against this value."""
+
+    time_step_s: float = bounded(0.001, 1.0e-4, 1.0 / 60.0)
+    duration_s: float = bounded(3.0, 0.5, 10.0)
+    solver_iterations: int = bounded(50, 5, 500)
+    gravity_mps2: float = bounded(9.81, 0.0, 20.0)
+    # At rest: linear speed and angular speed below these for rest_hold_s; then the simulation may stop stepping.
+    rest_speed_mps: float = bounded(0.005, 1e-5, 0.1)
+    rest_angular_speed_rad_s: float = bounded(0.05, 1e-4, 1.0)
+    rest_hold_s: float = bounded(0.1, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class WristCameraConfig:
+    """The Gen3 colour camera on camera_color_frame (intrinsics from robots/gen3.yaml, scaled to the render size)."""
+
+    width: int = bounded(320, 32, 1920)
+    height: int = bounded(240, 24, 1080)
+    fps: float = bounded(30.0, 1.0, 120.0)
+
+    def validate(self) -> None:
+        if self.width * 3 != self.height * 4:
+            raise ScenarioError(f"wrist_camera: {self.width}x{self.height} is not 4:3; valid sizes are "
+                                "160x120, 320x240, 640x480, 1280x960")
+
+
+@dataclass(frozen=True)
+class CeilingCameraConfig:
+    """A top-down ceiling camera (a RealSense D435 in the paper) that sees the whole table."""
+
+    width: int = bounded(320, 32, 1920)
+    height: int = bounded(240, 24, 1080)
+    fps: float = bounded(30.0, 1.0, 120.0)
+    position_m: tuple[float, ...] = bounded((0.45, 0.0, 1.5), -5.0, 5.0, length=3)
+    hfov_deg: float = bounded(56.0, 10.0, 120.0)
+    yaw_deg: float = bounded(0.0, -180.0, 180.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio."""
+
+    name: str = "unnamed"
+    description: str = ""
+    robot: str = "gen3"
+    object: ObjectConfig = ObjectConfig()
+    release: ReleaseConfig = ReleaseConfig()
+    table: TableConfig = TableConfig()
+    physics: PhysicsConfig = PhysicsConfig()
+    wrist_camera: WristCameraConfig = WristCameraConfig()
+    ceiling_camera: CeilingCameraConfig = CeilingCameraConfig()
+    markers: MarkerConfig = MarkerConfig()
+    microphones: MicArrayConfig = MicArrayConfig()
+    audio: AudioConfig = AudioConfig()
+
+    def validate(self) -> None:
+        tx, ty = self.table.center_xy_m
+        hx, hy = self.table.size_m[0] / 2, self.table.size_m[1] / 2
+        x, y = self.release.xy_m
+        if not (tx - hx < x < tx + hx and ty - hy < y < ty + hy):
+            raise ScenarioError(f"release.xy_m: {self.release.xy_m} lies off the table "
+                                f"(x in ({tx - hx:.3f}, {tx + hx:.3f}), y in ({ty - hy:.3f}, {ty + hy:.3f}))")
+        if self.ceiling_camera.fps != self.wrist_camera.fps:
+            raise ScenarioError(f"ceiling_camera.fps: {self.ceiling_camera.fps} differs from wrist_camera.fps "
+                                f"{self.wrist_camera.fps}; both cameras run at one frame rate (30 in the paper)")
+        if not math.isclose(self.audio.duration_s, self.physics.duration_s, rel_tol=0, abs_tol=1e-9) and \
+                self.audio.duration_s > self.physics.duration_s:
+            raise ScenarioError(f"audio.duration_s: {self.audio.duration_s} s exceeds physics.duration_s "
+                                f"{self.physics.duration_s} s")
+
+    def replace(self, **sections) -> "Scenario":
+        """A copy with whole sections replaced (e.g. `wrist_camera=WristCameraConfig(640, 480)`)."""
+        return dataclasses.replace(self, **sections)
+
+    def to_dict(self) -> dict:
+        return to_mapping(self)
+
+
+def scenarios_dir() -> Path:
+    """The folder of the bundled scenario files (works from an editable install and from a wheel)."""
+    import scenarios
+
+    return Path(scenarios.__file__).resolve().parent
+
+
+def resolve_scenario_path(name_or_path: str | Path) -> Path:
+    """A path as given if it exists, else a bundled scenario by name (`cube_30cm` or `cube_30cm.yaml`)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    bundled = scenarios_dir() / (p.name if p.suffix == ".yaml" else p.name + ".yaml")
+    if bundled.is_file():
+        return bundled
+    choices = ", ".join(sorted(q.stem for q in scenarios_dir().glob("*.yaml")))
+    raise ScenarioError(f"scenario {str(name_or_path)!r} not found; give a YAML path or one of: {choices}")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario YAML file (or a bundled scenario by name)."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
+    try:
+        return from_mapping(Scenario, data)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path.name}: {exc}") from None
+
+
+def scenario_from_dict(data: dict) -> Scenario:
+    """Validate a scenario given as a mapping (as stored in dataset metadata)."""
+    return from_mapping(Scenario, data)

@@ -1,0 +1,142 @@
+"""The PyBullet drop world against physics and geometry: release pose, impulses, rendering, reproducibility."""
+import dataclasses
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from sim.drop import drop_seeds, simulate_drop
+from sim.objects import cube_geometry, prism_geometry
+from sim.scenario import load_scenario
+from sim.world import DropWorld
+
+
+@pytest.fixture(scope="module")
+def cube():
+    return load_scenario("cube_30cm")
+
+
+def _still_release(sc):
+    """The scenario with every release disturbance switched off: a flat, spin-free drop."""
+    rel = dataclasses.replace(sc.release, lateral_speed_std_mps=0.0, spin_mean_rad_s=0.0, spin_std_rad_s=0.0,
+                              spin_vertical_std_rad_s=0.0, tilt_std_deg=0.0, yaw_std_deg=0.0)
+    return sc.replace(release=rel)
+
+
+@pytest.mark.parametrize("name", ["cube_30cm", "cube_35cm", "prism_30cm"])
+def test_release_pose_holds_the_object_at_the_scenario_height_with_the_camera_looking_down(name):
+    sc = load_scenario(name)
+    with DropWorld(_still_release(sc)) as world:
+        world.prepare_release(np.random.default_rng(0))
+        verts = world.geometry.vertices_m
+        st = world.object_state()
+        R = np.asarray(pb.getMatrixFromQuaternion(st.quaternion_xyzw)).reshape(3, 3)
+        lowest = (verts @ R.T + st.position_m)[:, 2].min()
+        assert lowest == pytest.approx(sc.release.height_m, abs=1e-6)
+        assert st.position_m[:2] == pytest.approx(sc.release.xy_m, abs=1e-4)
+        cam = world.wrist_camera()
+        assert cam.T_world_cam[:3, 2] == pytest.approx([0, 0, -1], abs=1e-3)   # optical axis straight down
+        # The held object is in the gripper: grasp frame at the object's centre.
+        grasp = world.link_pose(world.robot.grasp_frame)[:3, 3]
+        assert np.linalg.norm(grasp - st.position_m) < 1e-3
+
+
+def test_first_impact_impulse_matches_m_1_plus_e_v(cube):
+    sc = _still_release(cube)
+    rec = simulate_drop(sc, seed=0, cameras=(), audio=False)
+    first = rec.first_impact
+    v = np.sqrt(2 * sc.physics.gravity_mps2 * sc.release.height_m)     # free fall from the release height
+    e = sc.object.restitution * sc.table.restitution                    # Bullet multiplies the pair's values
+    expected = sc.object.mass_kg * (1 + e) * v
+    assert first.surface == "table"
+    assert first.approach_speed_mps == pytest.approx(v, rel=0.02)
+    assert first.impulse_Ns == pytest.approx(expected, rel=0.10)
+    # A tumbling corner landing transfers less than a flat one, never more.
+    tumbling = simulate_drop(cube, seed=0, cameras=(), audio=False).first_impact
+    assert 0.0 < tumbling.impulse_Ns <= expected * 1.1
+
+
+def test_a_seeded_drop_is_bitwise_reproducible(cube):
+    a = simulate_drop(cube, seed=3)
+    b = simulate_drop(cube, seed=3)
+    assert np.array_equal(a.position_m, b.position_m)
+    assert np.array_equal(a.quaternion_xyzw, b.quaternion_xyzw)
+    assert np.array_equal(a.wrist_frames, b.wrist_frames)
+    assert np.array_equal(a.ceiling_frames, b.ceiling_frames)
+    assert np.array_equal(a.audio.samples, b.audio.samples)
+    assert a.audio.start_time_s == b.audio.start_time_s
+    ca, cb = a.contacts.arrays(), b.contacts.arrays()
+    for key in ca:
+        assert np.array_equal(ca[key], cb[key]), key
+    c = simulate_drop(cube, seed=4, cameras=(), audio=False)
+    assert not np.array_equal(a.position_m[-1], c.position_m[-1])
+
+
+def test_drop_records_frames_at_the_camera_rate_and_comes_to_rest(cube):
+    rec = simulate_drop(cube, seed=1)
+    n = int(round(cube.physics.duration_s * cube.wrist_camera.fps))
+    assert rec.wrist_frames.shape == (n, cube.wrist_camera.height, cube.wrist_camera.width, 3)
+    assert rec.ceiling_frames.shape == (n, cube.ceiling_camera.height, cube.ceiling_camera.width, 3)
+    assert np.allclose(np.diff(rec.frame_times_s), 1 / cube.wrist_camera.fps, atol=cube.physics.time_step_s)
+    assert rec.rest_time_s is not None and rec.rest_time_s < 3.0
+    assert rec.position_m[-1, 2] == pytest.approx(cube.object.size_m / 2, abs=2e-3)   # resting on a face
+    assert not rec.left_table
+    assert rec.audio.samples.shape == (7, int(cube.audio.duration_s * cube.audio.sample_rate_hz))
+
+
+def test_composited_frames_equal_a_full_render(cube):
+    """The cached-background + object overlay equals rendering the whole scene with the object in it."""
+    with DropWorld(cube) as world:
+        world.prepare_release(drop_seeds(5)[0])    # seed 5 bounces away from the arm, into the ceiling's view
+        world.release()
+        cams = [world.release_camera, world.ceiling_camera]
+
+        def red(img):
+            return (img[..., 0] > 120) & (img[..., 1] < 60)
+
+        # Step until the object is in both views (the gripper hides it from the ceiling camera at first).
+        for _ in range(1500):
+            world.step()
+            composed = [world.render(c) for c in cams]
+            if all(red(img).sum() > 5 for img in composed):
+                break
+        st = world.object_state()
+        vis = world.client.createVisualShape(pb.GEOM_MESH, vertices=world.geometry.vertices_m.tolist(),
+                                             indices=world.geometry.triangles.reshape(-1).tolist(),
+                                             rgbaColor=list(cube.object.color_rgba), specularColor=[0.1, 0.1, 0.1])
+        world.client.createMultiBody(0, -1, vis, basePosition=st.position_m.tolist(),
+                                     baseOrientation=st.quaternion_xyzw.tolist())
+        for cam, img in zip(cams, composed):
+            full = cam.render(world.client)
+            assert red(full).sum() > 5             # the object is in view
+            differ = np.any(full != img, axis=2)
+            assert differ.sum() <= 0.002 * differ.size
+
+
+def test_prism_mass_properties_against_monte_carlo():
+    g = prism_geometry(0.03, 680.0)
+    assert g.mass_kg == pytest.approx(680.0 * 0.03 ** 3 / 2)
+    rng = np.random.default_rng(0)
+    from scipy.spatial import Delaunay
+
+    pts = rng.uniform(-0.03, 0.03, size=(600_000, 3))
+    inside = pts[Delaunay(g.vertices_m).find_simplex(pts) >= 0]
+    assert np.abs(inside.mean(axis=0)).max() < 2e-4       # body origin at the centre of mass
+    mc = g.mass_kg * np.array([np.mean(inside[:, 1] ** 2 + inside[:, 2] ** 2),
+                               np.mean(inside[:, 0] ** 2 + inside[:, 2] ** 2),
+                               np.mean(inside[:, 0] ** 2 + inside[:, 1] ** 2)])
+    assert g.inertia_diag_kg_m2 == pytest.approx(mc, rel=0.02)
+    # Principal axes: the product of inertia vanishes (to Monte Carlo noise) next to the moments.
+    assert abs(np.mean(inside[:, 0] * inside[:, 1])) < 0.01 * np.mean(inside[:, 0] ** 2 + inside[:, 1] ** 2)
+    c = cube_geometry(0.03, 680.0)
+    assert c.inertia_diag_kg_m2 == pytest.approx(np.full(3, c.mass_kg * 0.03 ** 2 / 6))
+
+
+def test_prism_is_held_with_a_flat_face_down_and_its_end_faces_against_the_pads():
+    g = prism_geometry(0.03, 680.0)
+    v = g.vertices_m @ g.held_rotation.T
+    z = v[:, 2]
+    assert np.sum(np.isclose(z, z.min(), atol=1e-9)) == 4          # a rectangular face rests flat
+    x = v[:, 0]
+    assert x.max() - x.min() == pytest.approx(g.grasp_width_m)     # pinched across the end faces
+    assert np.sum(np.isclose(x, x.max(), atol=1e-9)) == 3
