@@ -73,7 +73,7 @@ class ReleaseConfig:
 class TableConfig:
     """The table: a box whose top is the world plane z = 0; the floor lies `height_m` below it."""
 
-    size_m: tuple[float, ...] = bounded((1.4, 1.0), 1.2, 5.0, length=2)  # issue minimum 1.2 x 0.8
+    size_m: tuple[float, ...] = bounded((1.4, 1.0), 0.8, 5.0, length=2)  # length x width, at least 1.2 x 0.8
     center_xy_m: tuple[float, ...] = bounded((0.45, 0.0), -2.0, 2.0, length=2)
     thickness_m: float = bounded(0.025, 0.005, 0.2)
     height_m: float = bounded(0.75, 0.3, 1.5)
@@ -83,8 +83,8 @@ class TableConfig:
     restitution: float = bounded(1.0, 0.0, 1.0)
 
     def validate(self) -> None:
-        if self.size_m[1] < 0.8:
-            raise ScenarioError(f"table.size_m: width {self.size_m[1]} m is below the 0.8 m minimum")
+        if self.size_m[0] < 1.2:
+            raise ScenarioError(f"table.size_m: length {self.size_m[0]} m is below the 1.2 m minimum")
 
 
 @dataclass(frozen=True)
@@ -158,6 +158,19 @@ class Scenario:
                 self.audio.duration_s > self.physics.duration_s:
             raise ScenarioError(f"audio.duration_s: {self.audio.duration_s} s exceeds physics.duration_s "
                                 f"{self.physics.duration_s} s")
+
+        plate, room = self.audio.impact.table, self.audio.room
+        if tuple(plate.centre_xy_m) != tuple(self.table.center_xy_m) or tuple(plate.size_m) != tuple(self.table.size_m):
+            raise ScenarioError(f"audio.impact.table: centre {plate.centre_xy_m} / size {plate.size_m} differ from "
+                                f"table.center_xy_m {self.table.center_xy_m} / table.size_m {self.table.size_m}; "
+                                "the struck plate is the scene's table, give both the same values")
+        if abs(room.world_origin_in_room_m[2] - self.table.height_m) > 1e-9:
+            raise ScenarioError(f"audio.room.world_origin_in_room_m: height {room.world_origin_in_room_m[2]} m "
+                                f"differs from table.height_m {self.table.height_m} m (the world origin is on the "
+                                "table top)")
+        if abs(plate.thickness_m - self.table.thickness_m) > 1e-9:
+            raise ScenarioError(f"audio.impact.table.thickness_m: {plate.thickness_m} m differs from "
+                                f"table.thickness_m {self.table.thickness_m} m")
 
     def replace(self, **sections) -> "Scenario":
         """A copy with whole sections replaced (e.g. `wrist_camera=WristCameraConfig(640, 480)`)."""

@@ -51,6 +51,9 @@ def _write(tmp_path, data) -> Path:
     ({"wrist_camera": {"width": 300, "height": 240}}, ["wrist_camera", "320x240"]),
     ({"release": {"xy_m": [0.5, 0.9]}}, ["release.xy_m", "off the table"]),
     ({"physics": {"time_step_s": float("nan")}}, ["physics.time_step_s", "finite"]),
+    ({"table": {"size_m": [1.6, 1.0]}}, ["audio.impact.table", "table.size_m"]),
+    ({"table": {"size_m": [1.0, 1.0]}}, ["table.size_m", "1.2 m minimum"]),
+    ({"audio": {"rt60": 0.3}}, ["audio", "rt60", "valid keys"]),
 ])
 def test_bad_scenarios_name_the_key_and_the_choices(tmp_path, data, words):
     with pytest.raises(ScenarioError) as err:
