@@ -3,7 +3,8 @@
     python -m sim.drop scenarios/cube_30cm.yaml --seed 0 --out out/drop0
 
 writes wrist.mp4, ceiling.mp4, audio.wav (7 channels, 48 kHz, float32), trajectory.csv (t_s, x_m, y_m, z_m of the
-object's centre per physics step), contacts.csv, path.png (top-down path with the wrist camera's initial view) and
+object's centre per physics step), contacts.csv, path.png (top-down path with the wrist camera's initial view),
+overview.png (frames, audio, spectrogram) and
 summary.json.
 """
 from __future__ import annotations

@@ -122,6 +122,60 @@ def plot_path(record, path: Path) -> Path:
     return path
 
 
+def plot_overview(record, path: Path) -> Path:
+    """One PNG of a drop: wrist and ceiling frames at a few times, the 7 audio channels and a spectrogram."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import signal as ssig
+
+    rows = [("wrist", record.wrist_frames), ("ceiling", record.ceiling_frames)]
+    rows = [(n, f) for n, f in rows if f is not None]
+    n_cols = 5
+    first = record.first_impact
+    t_hit = first.t_s if first is not None else 0.25
+    t_end = record.rest_time_s if record.rest_time_s is not None else record.frame_times_s[-1]
+    picks = np.unique(np.searchsorted(record.frame_times_s,
+                                      [0.0, 0.5 * t_hit, t_hit + 0.05, 0.5 * (t_hit + t_end), t_end]))
+    picks = np.clip(picks, 0, len(record.frame_times_s) - 1)
+    n_rows = len(rows) + (2 if record.audio is not None else 0)
+    fig = plt.figure(figsize=(2.6 * n_cols, 2.1 * max(n_rows, 1)), dpi=100)
+    gs = fig.add_gridspec(max(n_rows, 1), n_cols)
+    for r, (name, frames) in enumerate(rows):
+        for c, k in enumerate(picks[:n_cols]):
+            ax = fig.add_subplot(gs[r, c])
+            ax.imshow(frames[k])
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{name}  t = {record.frame_times_s[k]:.2f} s", fontsize=8)
+    if record.audio is not None:
+        clip = record.audio
+        t = clip.times_s()
+        ax = fig.add_subplot(gs[len(rows), :])
+        for ch in range(clip.samples.shape[0]):
+            ax.plot(t, clip.samples[ch], lw=0.4)
+        for imp in record.contacts.impacts():
+            ax.axvline(imp.t_s, color="k", lw=0.4, alpha=0.3)
+        ax.set_xlim(t[0], t[-1])
+        ax.set_ylabel("FS")
+        ax.set_title("7-channel audio (full-scale units); grey lines: impacts in sim time", fontsize=8)
+        ax2 = fig.add_subplot(gs[len(rows) + 1, :])
+        f, tt, S = ssig.spectrogram(clip.samples[0], fs=clip.sample_rate, nperseg=512, noverlap=256)
+        ax2.pcolormesh(tt + t[0], f / 1000, 10 * np.log10(S + 1e-14), shading="auto", cmap="magma")
+        ax2.set_ylabel("kHz")
+        ax2.set_xlabel("sim time (s), release at 0")
+        ax2.set_title("spectrogram of the centre microphone (dB)", fontsize=8)
+    fig.suptitle(f"{record.scenario.name}, seed {record.seed}", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = _atomic_path(path)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
 def drop_summary(record) -> dict:
     """JSON-ready facts of one drop."""
     first = record.first_impact
@@ -168,6 +222,7 @@ def write_drop(record, out_dir: Path) -> list[Path]:
     files.append(write_trajectory_csv(record.t_s, record.position_m, out / "trajectory.csv"))
     files.append(write_contacts_csv(record.contacts, out / "contacts.csv"))
     files.append(plot_path(record, out / "path.png"))
+    files.append(plot_overview(record, out / "overview.png"))
     summary = out / "summary.json"
     tmp = _atomic_path(summary)
     tmp.write_text(json.dumps(drop_summary(record), indent=2))
