@@ -104,7 +104,8 @@ def drop_seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     return np.random.default_rng(release_ss), np.random.default_rng(audio_ss)
 
 
-def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAMERAS, audio: bool = True) -> DropRecord:
+def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAMERAS, audio: bool = True,
+                  gui: bool = False) -> DropRecord:
     """Run one seeded drop of `scenario` and record its sensors.
 
     Frames are depth-composited (see sim.rendering); once the object is at rest every later frame equals the last.
@@ -112,6 +113,7 @@ def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAME
     Args:
         cameras: which cameras to render, from CAMERAS.
         audio: synthesise the microphone array's clip.
+        gui: show the world in PyBullet's GUI (needs a display) instead of the headless client.
     """
     unknown = [c for c in cameras if c not in CAMERAS]
     if unknown:
@@ -119,7 +121,7 @@ def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAME
     t_start = time.perf_counter()
     # A fresh world per drop: Bullet keeps solver caches between steps, so reusing one would tie a drop to its
     # predecessors and break seed reproducibility.
-    with DropWorld(scenario) as world:
+    with DropWorld(scenario, gui=gui) as world:
         return _run(world, scenario, seed, cameras, audio, t_start)
 
 
@@ -188,12 +190,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="drop seed (default 0)")
     parser.add_argument("--out", type=Path, required=True, help="output folder (created)")
     parser.add_argument("--no-video", action="store_true", help="skip rendering and the videos")
+    parser.add_argument("--gui", action="store_true", help="show PyBullet's GUI while simulating (needs a display)")
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
         from sim.export import write_drop
 
-        record = simulate_drop(scenario, args.seed, cameras=() if args.no_video else CAMERAS)
+        record = simulate_drop(scenario, args.seed, cameras=() if args.no_video else CAMERAS, gui=args.gui)
         files = write_drop(record, args.out)
     except (SimError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
