@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from perception.calibration import apply_homography
 from perception.errors import TrajectoryError
 
 OBSERVED_LEN = 65
@@ -135,9 +136,7 @@ def _map_ceiling(ceiling_track: np.ndarray, mapping: Any) -> np.ndarray:
     if H.shape != (3, 3):
         raise TrajectoryError(f"mapping: expected a TablePlaneMapping or a (3, 3) homography, got {type(mapping).__name__}"
                               f" of shape {H.shape}")
-    h = ceiling_track @ H[:, :2].T + H[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return h[:, :2] / h[:, 2:3]
+    return apply_homography(H, ceiling_track)
 
 
 @dataclass(frozen=True)

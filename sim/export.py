@@ -17,6 +17,19 @@ def _atomic_path(path: Path):
     return Path(tmp)
 
 
+def _save_figure(fig, path: Path) -> Path:
+    """Lay out, save atomically as PNG and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    tmp = _atomic_path(path)
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
 def write_video(frames: np.ndarray, fps: float, path: Path) -> Path:
     """Write (T, H, W, 3) uint8 RGB frames as an MP4 (MPEG-4 part 2, OpenCV's built-in encoder)."""
     import cv2
@@ -113,13 +126,7 @@ def plot_path(record, path: Path) -> Path:
     ax.set_title(f"{sc.name}, seed {record.seed}: travel after first impact "
                  f"{100 * record.travel_after_first_impact_m:.1f} cm")
     ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
-    fig.tight_layout()
-    path = Path(path)
-    tmp = _atomic_path(path)
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save_figure(fig, path)
 
 
 def plot_overview(record, path: Path) -> Path:
@@ -167,13 +174,7 @@ def plot_overview(record, path: Path) -> Path:
         ax2.set_xlabel("sim time (s), release at 0")
         ax2.set_title("spectrogram of the centre microphone (dB)", fontsize=8)
     fig.suptitle(f"{record.scenario.name}, seed {record.seed}", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    tmp = _atomic_path(path)
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save_figure(fig, path)
 
 
 def drop_summary(record) -> dict:
