@@ -1,0 +1,135 @@
+"""Drop datasets: generate them from the simulator, open them, summarise them.
+
+    python -m perception.dataset generate --scenario scenarios/cube_30cm.yaml --count 1404 --seed 0 --out data/S
+    python -m perception.dataset stats data/S --plot data/S_fig4.png
+    python -m perception.dataset verify data/S
+
+In Python::
+
+    from perception.dataset import open_dataset
+    ds = open_dataset("data/S")          # lazy: reads the manifest and the file list only
+    drop = ds[0]                          # reads and checks one drop file
+    drop.audio                            # float32 (7, 144000), full scale
+    drop.observed_px, drop.complete_px    # (65, 2), (135, 2) wrist px at the release pose, absolute
+    drop.end_xy_m, drop.seed, drop.split  # (2,) world m, int, 'train' / 'val' / 'test'
+    ds.split("train"), ds.normalizer, ds.calibration, ds.camera("wrist")
+
+The file format is in docs/dataset_format.md; the modules are `perception.dataset_format` (format and loader),
+`perception.dataset_generate` (generation), `perception.dataset_stats` (Fig. 4), `perception.audio_features` and
+`perception.torch_dataset` (model inputs).
+
+Exit codes: 0 done, 1 a dataset failed its check or the simulation failed repeatedly, 2 bad input (unknown scenario,
+a folder holding another dataset, a missing or foreign dataset), 130 interrupted (rerun the command to resume).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from perception.dataset_format import (FORMAT_VERSION, DatasetError, Drop, DropDataset, array_checksum, make_split,
+                                       open_dataset, read_drop_file, read_manifest)
+from perception.dataset_generate import (GenerationConflict, GenerationInterrupted, GenerationOptions,
+                                         GenerationResult, calibrate_dataset, generate)
+
+__all__ = ["FORMAT_VERSION", "DatasetError", "Drop", "DropDataset", "open_dataset", "read_drop_file", "read_manifest",
+           "array_checksum", "make_split", "generate", "GenerationConflict", "GenerationInterrupted",
+           "GenerationOptions", "GenerationResult", "calibrate_dataset", "main"]
+
+
+def _error(msg: str) -> None:
+    print(f"error: {' '.join(str(msg).split())}", file=sys.stderr)
+
+
+def _cmd_generate(args) -> int:
+    from perception.errors import CalibrationError
+    from sim.errors import SimError
+
+    try:
+        res = generate(args.scenario, args.count, args.seed, args.out, args.workers, progress=not args.quiet)
+    except GenerationInterrupted as exc:
+        _error(str(exc))
+        return 130
+    except KeyboardInterrupt:
+        _error(f"interrupted before any drop was simulated; run the same command again to resume")
+        return 130
+    except (GenerationConflict, SimError) as exc:
+        _error(str(exc))
+        return 2
+    except CalibrationError as exc:
+        _error(f"calibration failed: {exc}")
+        return 1
+    except DatasetError as exc:
+        _error(str(exc))
+        return 1
+    except OSError as exc:
+        _error(f"{exc}")
+        return 2
+    rate = res.processed_now / res.seconds if res.seconds > 0 else float("nan")
+    print(f"{res.path}: {res.accepted} accepted drops of {res.attempted} seeds; this run simulated "
+          f"{res.processed_now} seeds in {res.seconds:.1f} s ({rate:.2f} seeds/s)")
+    if res.exclusions:
+        print("  exclusions: " + ", ".join(f"{k} {v}" for k, v in sorted(res.exclusions.items())))
+    return 0
+
+
+def _cmd_stats(args) -> int:
+    from perception.dataset_stats import run_stats
+
+    try:
+        ds = open_dataset(args.folder)
+    except DatasetError as exc:
+        _error(str(exc))
+        return 2
+    try:
+        run_stats(ds, args.plot, args.json)
+    except DatasetError as exc:  # a drop file failed its check
+        _error(str(exc))
+        return 1
+    return 0
+
+
+def _cmd_verify(args) -> int:
+    try:
+        ds = open_dataset(args.folder)
+    except DatasetError as exc:
+        _error(str(exc))
+        return 2
+    errors = ds.verify()
+    for e in errors:
+        print(f"bad: {e}", file=sys.stderr)
+    print(f"{ds.path}: {len(ds) - len(errors)} of {len(ds)} drop files good")
+    return 1 if errors else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Generate, check and summarise drop "
+                                "datasets (format: docs/dataset_format.md).")
+    sub = p.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("generate", help="simulate drops until COUNT are accepted (resumable)")
+    g.add_argument("--scenario", required=True, help="scenario YAML path or bundled name (cube_30cm, cube_35cm, "
+                                                     "prism_30cm)")
+    g.add_argument("--count", type=int, required=True, help="accepted drops wanted")
+    g.add_argument("--seed", type=int, default=0, help="base seed: drops use seeds SEED, SEED+1, ... (default 0)")
+    g.add_argument("--out", type=Path, required=True, help="dataset folder (created; rerun to resume)")
+    g.add_argument("--workers", type=int, default=None, help="worker processes (default: os.cpu_count())")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_cmd_generate)
+    s = sub.add_parser("stats", help="print summary numbers and draw the paper's Fig. 4")
+    s.add_argument("folder", type=Path)
+    s.add_argument("--plot", type=Path, default=None, help="PNG path for the figure")
+    s.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
+    s.set_defaults(func=_cmd_stats)
+    v = sub.add_parser("verify", help="read every drop file and check its checksum")
+    v.add_argument("folder", type=Path)
+    v.set_defaults(func=_cmd_verify)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
