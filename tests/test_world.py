@@ -140,3 +140,21 @@ def test_prism_is_held_with_a_flat_face_down_and_its_end_faces_against_the_pads(
     x = v[:, 0]
     assert x.max() - x.min() == pytest.approx(g.grasp_width_m)     # pinched across the end faces
     assert np.sum(np.isclose(x, x.max(), atol=1e-9)) == 3
+
+
+def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
+    """Seeds must reproduce across machines: BLAS reductions that split by thread count would change the audio."""
+    import subprocess
+    import sys
+
+    script = ("import hashlib; from sim.drop import simulate_drop; from sim.scenario import load_scenario; "
+              "r = simulate_drop(load_scenario('cube_30cm'), 3, cameras=()); "
+              "print('HASH', hashlib.sha256(r.audio.samples.tobytes() + r.position_m.tobytes()).hexdigest())")
+    hashes = []
+    for threads in ("1", "2"):
+        env = {**__import__("os").environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads,
+               "MKL_NUM_THREADS": threads}
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
+        assert out.returncode == 0, out.stderr
+        hashes.append([ln for ln in out.stdout.splitlines() if ln.startswith("HASH")][0])
+    assert hashes[0] == hashes[1]

@@ -76,6 +76,15 @@ def _response_length(decay_per_s: np.ndarray, fs: int, max_ring_s: float) -> int
     return int(max(1, min(cap, _mode_lengths(decay_per_s, fs, cap).max())))
 
 
+def _weighted_sum(weights: np.ndarray, bank: np.ndarray) -> np.ndarray:
+    """weights (K,) times bank (K, L) -> (L,), summed in a fixed order.
+
+    A BLAS matrix product splits the sum differently with the number of threads, which changes the last bits and
+    breaks seed reproducibility across machines; numpy's own einsum loop does not.
+    """
+    return np.einsum("k,kl->l", weights, bank, optimize=False)
+
+
 @functools.lru_cache(maxsize=4)
 def _table_bank(table: TablePlateConfig, fs: int, max_ring_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cached (freq_hz (K,), mn (K, 2), bank (K, L) float32) of the table plate at sampling rate fs."""
@@ -144,7 +153,7 @@ def _shape_response(surface: str, position_m: np.ndarray, mass_kg: float, config
         length = bank.shape[1]
         w = np.full(len(f_tab), surface_share / max(len(f_tab), 1))
         w *= table_mode_shapes(config.table, mn, np.asarray(position_m, dtype=float)[:2])
-        h = (w.astype(np.float32) @ bank).astype(float)
+        h = _weighted_sum(w.astype(np.float32), bank).astype(float)
     else:
         f_s = np.asarray(config.hard_surface_mode_frequencies_hz, dtype=float)
         a_s = np.asarray(config.hard_surface_mode_amplitudes, dtype=float)
@@ -153,13 +162,13 @@ def _shape_response(surface: str, position_m: np.ndarray, mass_kg: float, config
         length = _response_length(s_s[keep], fs, config.max_ring_s)
         total = a_s.sum()
         w = surface_share * a_s[keep] / total if total > 0 else np.zeros(int(keep.sum()))
-        h = w @ _mode_bank(f_s[keep], s_s[keep], fs, length)
+        h = _weighted_sum(w, _mode_bank(f_s[keep], s_s[keep], fs, length))
     keep = f_obj < _MAX_MODE_FRACTION_OF_FS * fs
     total = a_obj.sum()
     if keep.any() and total > 0 and config.object_share > 0:
         n_obj = min(length, _response_length(s_obj[keep], fs, config.max_ring_s))
         w_obj = config.object_share * a_obj[keep] / total
-        h[:n_obj] += w_obj @ _mode_bank(f_obj[keep], s_obj[keep], fs, n_obj)
+        h[:n_obj] += _weighted_sum(w_obj, _mode_bank(f_obj[keep], s_obj[keep], fs, n_obj))
     n_fade = min(len(h), int(round(_FADE_S * fs)))
     if len(h) >= int(round(config.max_ring_s * fs)) and n_fade > 1:
         h[-n_fade:] *= 0.5 * (1.0 + np.cos(np.linspace(0.0, np.pi, n_fade)))
