@@ -144,6 +144,7 @@ def test_prism_is_held_with_a_flat_face_down_and_its_end_faces_against_the_pads(
 
 def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
     """Seeds must reproduce across machines: BLAS reductions that split by thread count would change the audio."""
+    import os
     import subprocess
     import sys
 
@@ -152,7 +153,7 @@ def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
               "print('HASH', hashlib.sha256(r.audio.samples.tobytes() + r.position_m.tobytes()).hexdigest())")
     hashes = []
     for threads in ("1", "2"):
-        env = {**__import__("os").environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads,
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads,
                "MKL_NUM_THREADS": threads}
         out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
         assert out.returncode == 0, out.stderr
