@@ -127,7 +127,7 @@ class PinholeCamera:
             rgb: (H, W, 3) uint8. depth: (H, W) float32 OpenGL depth-buffer values in [0, 1] (1 = nothing drawn);
             comparable between renders with the same camera, near and far.
         """
-        import pybullet as pb
+        from sim.bullet import pb
 
         k = self.intrinsics
         _, _, rgba, depth, _ = client.getCameraImage(

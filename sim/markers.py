@@ -255,7 +255,7 @@ def write_board_textures(config: MarkerConfig, cache_dir: str | os.PathLike | No
 
 def _plate_visual(client, half_w: float, half_h: float) -> int:
     """A visual-only textured quad facing +z; texture (0, 0) = image bottom-left = plate's (-x, -y) corner."""
-    import pybullet as pb
+    from sim.bullet import pb
 
     vertices = [[-half_w, half_h, 0.0], [half_w, half_h, 0.0], [half_w, -half_h, 0.0], [-half_w, -half_h, 0.0]]
     uvs = [[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]]

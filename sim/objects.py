@@ -108,7 +108,7 @@ def create_body(client, geometry: ObjectGeometry, lateral_friction: float, resti
 
     Its picture comes from `sim.rendering.CompositingRenderer`, which draws it over the scene.
     """
-    import pybullet as pb
+    from sim.bullet import pb
 
     col = client.createCollisionShape(pb.GEOM_MESH, vertices=geometry.vertices_m.tolist())
     body = client.createMultiBody(baseMass=geometry.mass_kg, baseCollisionShapeIndex=col, baseVisualShapeIndex=-1,

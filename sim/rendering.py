@@ -12,9 +12,8 @@ holds the object's visual shape only.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils import bullet_client
 
+from sim.bullet import connect, pb
 from sim.cameras import PinholeCamera
 from sim.objects import ObjectGeometry
 
@@ -29,7 +28,7 @@ class CompositingRenderer:
 
     def __init__(self, scene_client, geometry: ObjectGeometry, rgba):
         self.scene_client = scene_client
-        self.overlay_client = bullet_client.BulletClient(pb.DIRECT)
+        self.overlay_client = connect()
         verts = geometry.vertices_m.tolist()
         vis = self.overlay_client.createVisualShape(
             pb.GEOM_MESH, vertices=verts, indices=geometry.triangles.reshape(-1).tolist(), rgbaColor=list(rgba),

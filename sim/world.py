@@ -16,11 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils import bullet_client
 
 from robots.description import RobotDescription, load_robot_description
 from sim.arm_pose import solve_look_down_pose
+from sim.bullet import connect, pb
 from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
 from sim.contacts import ContactLog
 from sim.markers import add_charuco_boards
@@ -98,7 +97,7 @@ class DropWorld:
     def __init__(self, scenario: Scenario, robot: RobotDescription | None = None, gui: bool = False):
         self.scenario = scenario
         self.robot = robot or load_robot_description(scenario.robot)
-        self.client = bullet_client.BulletClient(pb.GUI if gui else pb.DIRECT)
+        self.client = connect(gui)
         self._build()
         self.contacts = ContactLog(scenario.physics.time_step_s)
         self.time_s = 0.0

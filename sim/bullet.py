@@ -1,0 +1,53 @@
+"""The one place that imports PyBullet and opens clients, without the banner lines its C code prints.
+
+PyBullet prints "pybullet build time: ..." (stderr) on import and "argv[0]=" (stdout) on every DIRECT connection,
+straight to the process's file descriptors. Those lines would break progress bars, the one-line error messages of
+the CLIs and machine-read output, so both happen with file descriptors 1 and 2 pointed at /dev/null.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import sys
+
+_libc = ctypes.CDLL(None)
+
+
+@contextlib.contextmanager
+def _quiet_file_descriptors():
+    """Point fds 1 and 2 at /dev/null for the duration (Python-level writes are flushed first)."""
+    saved = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+            fd = stream.fileno()
+        except (AttributeError, OSError, ValueError):  # replaced or captured stream without a real fd
+            continue
+        saved.append((fd, os.dup(fd)))
+    try:
+        with open(os.devnull, "w") as null:
+            for fd, _ in saved:
+                os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        _libc.fflush(None)  # C stdio may still hold the banner: flush it into /dev/null before restoring
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+with _quiet_file_descriptors():
+    import pybullet as pb  # noqa: E402
+    from pybullet_utils import bullet_client  # noqa: E402
+
+
+def connect(gui: bool = False) -> "bullet_client.BulletClient":
+    """A new PyBullet client: headless DIRECT by default, the GUI on request (needs a display)."""
+    if gui:
+        return bullet_client.BulletClient(pb.GUI)
+    with _quiet_file_descriptors():
+        return bullet_client.BulletClient(pb.DIRECT)
+
+
+__all__ = ["pb", "connect"]
