@@ -45,6 +45,10 @@ def _cmd_generate(args) -> int:
     from perception.errors import CalibrationError
     from sim.errors import SimError
 
+    for name, value, least in (("--count", args.count, 1), ("--workers", args.workers, 1), ("--seed", args.seed, 0)):
+        if value is not None and value < least:
+            _error(f"{name} must be at least {least}, got {value}")
+            return 2
     try:
         res = generate(args.scenario, args.count, args.seed, args.out, args.workers, progress=not args.quiet)
     except GenerationInterrupted as exc:

@@ -192,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-video", action="store_true", help="skip rendering and the videos")
     parser.add_argument("--gui", action="store_true", help="show PyBullet's GUI while simulating (needs a display)")
     args = parser.parse_args(argv)
+    if args.seed < 0:
+        print(f"error: --seed must be a non-negative integer, got {args.seed}", file=sys.stderr)
+        return 2
     try:
         scenario = load_scenario(args.scenario)
         from sim.export import write_drop

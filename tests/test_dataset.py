@@ -257,6 +257,16 @@ def test_cli_unknown_scenario_is_one_line_exit_2(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error:") and "no_such.yaml" in lines[0]
 
 
+@pytest.mark.parametrize("flag, value", [("--count", "-5"), ("--workers", "0"), ("--seed", "-1")])
+def test_cli_bad_numbers_are_one_line_exit_2(tmp_path, flag, value):
+    args = {"--count": "3", "--workers": "1", "--seed": "0", flag: value}
+    r = _cli("generate", "--scenario", SCENARIO, *[x for kv in args.items() for x in kv], "--out", str(tmp_path / "x"))
+    assert r.returncode == 2
+    lines = _stderr_lines(r)
+    assert len(lines) == 1 and flag in lines[0] and value in lines[0]
+    assert not (tmp_path / "x").exists()
+
+
 def test_cli_refuses_a_folder_of_another_dataset(small, tmp_path):
     folder = _copy(small, tmp_path)
     before = sorted(p.name for p in (folder / "drops").iterdir())
