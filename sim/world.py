@@ -99,7 +99,11 @@ class DropWorld:
         self.robot = robot or load_robot_description(scenario.robot)
         self.client = connect(gui)
         self._build()
-        self.contacts = ContactLog(scenario.physics.time_step_s)
+        self._reset_drop_state()
+
+    def _reset_drop_state(self) -> None:
+        """Forget the previous drop's contacts, clock and rest detection."""
+        self.contacts = ContactLog(self.scenario.physics.time_step_s)
         self.time_s = 0.0
         self.released = False
         self._touching: set[str] = set()
@@ -169,7 +173,11 @@ class DropWorld:
         self.renderer.scene_changed()
 
     def hold_arm(self, q: np.ndarray, fingers_m: float) -> None:
-        """Position-control the arm at `q` and the fingers at `fingers_m` with the joints' effort limits."""
+        """Position-control the arm at `q` and the fingers at `fingers_m`.
+
+        The holding torques (100 N·m per joint, 50 N per finger) are well above the gravity load, so the arm stays
+        put during a drop; commanded motion with the joints' own limits belongs to the recovery stack's driver.
+        """
         c = self.client
         c.setJointMotorControlArray(self.arm_id, self.arm_joints, pb.POSITION_CONTROL, targetPositions=list(q),
                                     forces=[100.0] * len(q))
@@ -213,11 +221,7 @@ class DropWorld:
         object's lowest point `release.height_m` above the table.
         """
         sc, geo = self.scenario, self.geometry
-        self.contacts = ContactLog(sc.physics.time_step_s)
-        self._touching = set()
-        self._rest_since_s = None
-        self.rest_time_s = None
-        self.hit_robot = False
+        self._reset_drop_state()
         dist = sample_release_disturbance(sc.release, rng)
         yaw = np.radians(sc.release.arm_yaw_deg)
         # The lowest point's depth under the centre does not depend on yaw: find the centre height first.
@@ -240,15 +244,15 @@ class DropWorld:
         self.client.resetBaseVelocity(self.object_id, [0, 0, 0], [0, 0, 0])
         self._disturbance = dist
         self.release_camera = self.wrist_camera()
-        self.time_s = 0.0
-        self.released = False
         return dist
 
     def release(self) -> None:
         """Open the fingers at once and give the object its release velocities. Sim time is 0 at this instant."""
         if self.released:
             raise RuntimeError("the object was already released")
-        d = self._disturbance
+        d = getattr(self, "_disturbance", None)
+        if d is None:
+            raise RuntimeError("call prepare_release(rng) before release()")
         self.set_arm(self.release_q, self.robot.finger_open_m)
         self.client.resetBaseVelocity(self.object_id, d.linear_velocity_mps.tolist(),
                                       d.angular_velocity_rad_s.tolist())
