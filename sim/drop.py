@@ -172,7 +172,7 @@ def _run(world: DropWorld, scenario: Scenario, seed: int, cameras, audio: bool, 
         clip = synthesize_drop_audio(world.contacts, scenario.audio, scenario.microphones,
                                      world.geometry.mass_kg, world.motor_positions_m(), rng_audio)
     t_end = time.perf_counter()
-    left_table = bool(pos[-1, 2] < -scenario.table.thickness_m) or not world.on_table(pos[-1])
+    left_table = not world.on_table(pos[-1])
     return DropRecord(
         scenario=scenario, seed=int(seed), disturbance=disturbance, frame_times_s=np.asarray(frame_times),
         wrist_frames=np.stack(frames["wrist"]) if "wrist" in cameras else None,

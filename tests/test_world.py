@@ -159,3 +159,18 @@ def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
         assert out.returncode == 0, out.stderr
         hashes.append([ln for ln in out.stdout.splitlines() if ln.startswith("HASH")][0])
     assert hashes[0] == hashes[1]
+
+
+def test_an_object_dropped_at_the_table_edge_falls_to_the_floor_and_is_flagged():
+    from sim.scenario import scenario_from_dict
+
+    d = load_scenario("cube_30cm").to_dict()
+    # Move the table so that its +y edge runs 1 mm beside the drop point.
+    d["table"]["center_xy_m"] = [0.45, -0.499]
+    d["audio"]["impact"]["table"]["centre_xy_m"] = [0.45, -0.499]
+    rec = simulate_drop(scenario_from_dict(d), seed=0, cameras=(), audio=False)
+    assert rec.left_table
+    assert rec.end_position_m[2] == pytest.approx(-0.75 + 0.015, abs=3e-3)   # resting on the floor
+    assert "floor" in {i.surface for i in rec.contacts.impacts()}
+    kept = simulate_drop(load_scenario("cube_30cm"), seed=0, cameras=(), audio=False)
+    assert not kept.left_table
