@@ -41,7 +41,9 @@ def test_release_pose_holds_the_object_at_the_scenario_height_with_the_camera_lo
         assert np.linalg.norm(grasp - st.position_m) < 1e-3
 
 
-def test_first_impact_impulse_matches_m_1_plus_e_v(cube):
+@pytest.mark.parametrize("name", ["cube_30cm", "cube_35cm"])
+def test_first_impact_impulse_matches_m_1_plus_e_v(name):
+    cube = load_scenario(name)
     sc = _still_release(cube)
     rec = simulate_drop(sc, seed=0, cameras=(), audio=False)
     first = rec.first_impact
