@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from robots.description import RobotDescription
+from sim.cameras import look_down_pose
 from sim.errors import ReleasePoseError
 
 POSITION_TOL_M = 1e-5
@@ -102,8 +103,8 @@ def look_down_rotation(yaw_rad: float = 0.0) -> np.ndarray:
     world +x and image y along world -y, end_effector_link x points along world -x and its y (the side the camera sits
     on, 0.056 m off the flange axis) along world +y; the fingers close along world x.
     """
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.array([[-c, -s, 0.0], [-s, c, 0.0], [0.0, 0.0, -1.0]])
+    # camera_color_frame is end_effector_link turned by pi about z: undo that turn on the camera's orientation.
+    return look_down_pose(np.zeros(3), yaw_rad)[:3, :3] @ np.diag([-1.0, -1.0, 1.0])
 
 
 def _pose_error(current: pin.SE3, target: pin.SE3) -> tuple[float, float]:
@@ -180,6 +181,7 @@ def solve_look_down_pose(description: RobotDescription, grasp_xyz_m, yaw_rad: fl
     seeds = [description.drop_seed_q, description.home_q]
     if seed_q is not None:
         seeds.insert(0, np.asarray(seed_q, dtype=float).reshape(7))
+    seeds = [q for i, q in enumerate(seeds) if not any(np.array_equal(q, p) for p in seeds[:i])]
     best = (np.inf, np.inf)
     for seed in seeds:
         q_pin, pos_err, ang_err = _solve(arm, description, fid, target, seed, max_iters, damping=1e-6,

@@ -71,14 +71,13 @@ def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return _convert(key, value, arg, meta)
-            except ScenarioError as exc:
-                errors.append(str(exc))
+            except ScenarioError:
+                pass
         raise ScenarioError(f"{key}: {value!r} is not {_describe(tp)}")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
@@ -118,6 +117,9 @@ def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
 def from_mapping(cls: type, data: Any, prefix: str = "") -> Any:
     """Build dataclass `cls` from a mapping, filling defaults for missing keys.
 
+    A section's `validate()` (and `__post_init__`) messages start with a field name relative to the section;
+    errors are re-raised with the section's dotted key in front.
+
     Raises:
         ScenarioError: unknown key, wrong type or out-of-range value; the message names the dotted key.
     """
@@ -140,10 +142,14 @@ def from_mapping(cls: type, data: Any, prefix: str = "") -> Any:
                and f.default_factory is dataclasses.MISSING]
     if missing:
         raise ScenarioError(f"{where}: missing required key {missing[0]!r}")
-    obj = cls(**kwargs)
-    validate = getattr(obj, "validate", None)
-    if callable(validate):
-        validate()
+    try:
+        obj = cls(**kwargs)
+        validate = getattr(obj, "validate", None)
+        if callable(validate):
+            validate()
+    except ScenarioError as exc:
+        # A section's own checks name its fields relative to the section: put the section's dotted key in front.
+        raise ScenarioError(f"{prefix}.{exc}" if prefix else str(exc)) from None
     return obj
 
 

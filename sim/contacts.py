@@ -35,7 +35,7 @@ class Impact:
 
 @dataclass
 class ContactLog:
-    """Per-step contact rows of one drop (S rows). Append with `add`, read the arrays after `freeze`."""
+    """Per-step contact rows of one drop (S rows). Append with `add`; `arrays()` gives them as numpy arrays."""
 
     time_step_s: float
     t_s: list = field(default_factory=list)
@@ -91,23 +91,22 @@ class ContactLog:
         are those of the first step.
         """
         out: list[Impact] = []
-        last_row = {}
+        open_impact: dict[str, tuple[int, int]] = {}  # surface -> (index in out, last row merged into it)
         for i in range(len(self)):
             if self.approach_speed_mps[i] < min_approach_speed_mps or self.normal_impulse_Ns[i] <= 0.0:
                 continue
             surface = self.surface[i]
-            j = last_row.get(surface)
-            continuing = (j is not None and out and out[-1].surface == surface
-                          and abs(self.t_s[i] - self.t_s[j] - self.time_step_s) < 1e-9)
-            if continuing:
-                prev = out[-1]
+            k, j = open_impact.get(surface, (None, None))
+            if k is not None and abs(self.t_s[i] - self.t_s[j] - self.time_step_s) < 1e-9:
+                prev = out[k]
                 total = prev.impulse_Ns + self.normal_impulse_Ns[i]
                 pos = (prev.position_m * prev.impulse_Ns + self.position_m[i] * self.normal_impulse_Ns[i]) / total
-                out[-1] = Impact(prev.t_s, pos, total, prev.approach_speed_mps, surface)
+                out[k] = Impact(prev.t_s, pos, total, prev.approach_speed_mps, surface)
             else:
+                k = len(out)
                 out.append(Impact(self.t_s[i], self.position_m[i], self.normal_impulse_Ns[i],
                                   self.approach_speed_mps[i], surface))
-            last_row[surface] = i
+            open_impact[surface] = (k, i)
         return out
 
     def sliding(self, min_slip_speed_mps: float = 0.01) -> np.ndarray:

@@ -10,6 +10,7 @@ summary.json.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 from dataclasses import dataclass, field
@@ -64,10 +65,14 @@ class DropRecord:
     def end_position_m(self) -> np.ndarray:
         return self.position_m[-1]
 
+    @functools.cached_property
+    def impacts(self) -> list[Impact]:
+        """The drop's impacts (`ContactLog.impacts()`), computed once."""
+        return self.contacts.impacts()
+
     @property
     def first_impact(self) -> Impact | None:
-        impacts = self.contacts.impacts()
-        return impacts[0] if impacts else None
+        return self.impacts[0] if self.impacts else None
 
     @property
     def travel_after_first_impact_m(self) -> float:
@@ -119,8 +124,8 @@ def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAME
     if unknown:
         raise ValueError(f"unknown camera {unknown[0]!r}; valid cameras are {', '.join(CAMERAS)}")
     t_start = time.perf_counter()
-    # A fresh world per drop: Bullet keeps solver caches between steps, so reusing one would tie a drop to its
-    # predecessors and break seed reproducibility.
+    # A fresh world per drop: Bullet keeps solver caches between steps, so a fresh world makes each drop depend on
+    # its seed alone by construction (the set-up costs about as much as the physics).
     with DropWorld(scenario, gui=gui) as world:
         return _run(world, scenario, seed, cameras, audio, t_start)
 
@@ -152,7 +157,7 @@ def _run(world: DropWorld, scenario: Scenario, seed: int, cameras, audio: bool, 
         if n > 0:
             if settled_step is None:
                 state = world.step()
-                if world.at_rest and world.time_s >= world.rest_time_s + ph.rest_hold_s:
+                if world.at_rest:  # slower than the rest thresholds for rest_hold_s: nothing moves any more
                     settled_step = n
             t_s[n] = n * ph.time_step_s
             pos[n], quat[n] = state.position_m, state.quaternion_xyzw
@@ -205,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     t = record.timings_s
-    print(f"drop {scenario.name} seed {args.seed}: {len(record.contacts.impacts())} impacts, "
+    print(f"drop {scenario.name} seed {args.seed}: {len(record.impacts)} impacts, "
           f"rest at {record.rest_time_s if record.rest_time_s is not None else float('nan'):.2f} s, "
           f"travel after first impact {100 * record.travel_after_first_impact_m:.1f} cm, "
           f"ends {'outside' if record.ends_outside_wrist_view else 'inside'} the wrist view; "

@@ -40,7 +40,7 @@ def drop_outcome(scenario: Scenario, seed: int) -> DropOutcome:
 
     r = simulate_drop(scenario, seed, cameras=(), audio=False)
     return DropOutcome(seed, r.travel_after_first_impact_m, r.ends_outside_wrist_view, r.left_table, r.hit_robot,
-                       float("nan") if r.rest_time_s is None else r.rest_time_s, len(r.contacts.impacts()),
+                       float("nan") if r.rest_time_s is None else r.rest_time_s, len(r.impacts),
                        (float(r.end_position_m[0]), float(r.end_position_m[1])))
 
 
@@ -109,10 +109,10 @@ def plot_outcomes(scenario: Scenario, outcomes: list[DropOutcome], path: Path) -
     b.set_xlabel("world x (m)")
     b.set_ylabel("world y (m)")
     b.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+    from sim.export import save_figure
+
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,12 +123,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--plot", type=Path, default=None, help="write a PNG of the distribution here")
     args = parser.parse_args(argv)
+    for name, value, least in (("--drops", args.drops, 1), ("--first-seed", args.first_seed, 0),
+                               ("--workers", args.workers, 1)):
+        if value < least:
+            print(f"error: {name} must be at least {least}, got {value}", file=sys.stderr)
+            return 2
     try:
-        if args.drops < 1:
-            raise SimError(f"--drops must be at least 1, got {args.drops}")
         scenario = load_scenario(args.scenario)
         outcomes = drop_outcomes(scenario, range(args.first_seed, args.first_seed + args.drops), args.workers)
-    except SimError as exc:
+    except (SimError, ValueError) as exc:  # ValueError: RobotDescriptionError and other bad values
         print(f"error: {exc}", file=sys.stderr)
         return 2
     s = summarize(outcomes)
@@ -141,7 +144,11 @@ def main(argv: list[str] | None = None) -> int:
           f"(10th-90th percentile {100 * s['travel_p10_m']:.1f}-{100 * s['travel_p90_m']:.1f} cm); "
           f"median impacts {s['impacts_median']:.0f}")
     if args.plot:
-        plot_outcomes(scenario, outcomes, args.plot)
+        try:
+            plot_outcomes(scenario, outcomes, args.plot)
+        except OSError as exc:
+            print(f"error: cannot write the plot: {exc}", file=sys.stderr)
+            return 2
         print(f"  wrote {args.plot}")
     return 0
 

@@ -17,7 +17,7 @@ def _atomic_path(path: Path):
     return Path(tmp)
 
 
-def _save_figure(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
     """Lay out, save atomically as PNG and close a matplotlib figure."""
     import matplotlib.pyplot as plt
 
@@ -111,7 +111,7 @@ def plot_path(record, path: Path) -> Path:
     ax.plot(mics[:, 0], mics[:, 1], "k.", ms=4, label="microphones")
     xy = record.position_m[:, :2]
     ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:red", lw=1.2, label="object centre path")
-    impacts = record.contacts.impacts()
+    impacts = record.impacts
     if impacts:
         ip = np.array([i.position_m for i in impacts])
         ax.plot(ip[:, 0], ip[:, 1], "x", color="tab:orange", ms=6, label=f"impacts ({len(impacts)})")
@@ -126,7 +126,7 @@ def plot_path(record, path: Path) -> Path:
     ax.set_title(f"{sc.name}, seed {record.seed}: travel after first impact "
                  f"{100 * record.travel_after_first_impact_m:.1f} cm")
     ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
-    return _save_figure(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_overview(record, path: Path) -> Path:
@@ -162,19 +162,20 @@ def plot_overview(record, path: Path) -> Path:
         ax = fig.add_subplot(gs[len(rows), :])
         for ch in range(clip.samples.shape[0]):
             ax.plot(t, clip.samples[ch], lw=0.4)
-        for imp in record.contacts.impacts():
+        for imp in record.impacts:
             ax.axvline(imp.t_s, color="k", lw=0.4, alpha=0.3)
         ax.set_xlim(t[0], t[-1])
         ax.set_ylabel("FS")
         ax.set_title("7-channel audio (full-scale units); grey lines: impacts in sim time", fontsize=8)
         ax2 = fig.add_subplot(gs[len(rows) + 1, :])
-        f, tt, S = ssig.spectrogram(clip.samples[0], fs=clip.sample_rate, nperseg=512, noverlap=256)
+        centre = list(record.scenario.microphones.channel_order).index(0)  # channel of the centre microphone
+        f, tt, S = ssig.spectrogram(clip.samples[centre], fs=clip.sample_rate, nperseg=512, noverlap=256)
         ax2.pcolormesh(tt + t[0], f / 1000, 10 * np.log10(S + 1e-14), shading="auto", cmap="magma")
         ax2.set_ylabel("kHz")
         ax2.set_xlabel("sim time (s), release at 0")
-        ax2.set_title("spectrogram of the centre microphone (dB)", fontsize=8)
+        ax2.set_title(f"spectrogram of the centre microphone (channel {centre}, dB)", fontsize=8)
     fig.suptitle(f"{record.scenario.name}, seed {record.seed}", fontsize=10)
-    return _save_figure(fig, path)
+    return save_figure(fig, path)
 
 
 def drop_summary(record) -> dict:
@@ -184,7 +185,7 @@ def drop_summary(record) -> dict:
         "scenario": record.scenario.name,
         "seed": record.seed,
         "object_mass_kg": record.scenario.object.mass_kg,
-        "impacts": len(record.contacts.impacts()),
+        "impacts": len(record.impacts),
         "first_impact": None if first is None else {
             "t_s": first.t_s, "position_m": list(map(float, first.position_m)), "impulse_Ns": first.impulse_Ns,
             "approach_speed_mps": first.approach_speed_mps, "surface": first.surface},

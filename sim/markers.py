@@ -12,7 +12,7 @@ the board image's right is world +x and its down is world -y, so a camera lookin
 (`sim.cameras.look_down_pose`) sees it un-mirrored and upright, like the generated image.
 
 Resolution, decided: the default boards (3 cm squares, 2.4 cm markers of 4x4 bits plus a border bit each side) give
-about 6 px per bit in the wrist camera's native 640x480 frame at 0.43 m, 3 px in its 320x240 video, and 1.6 px in a
+about 5.8 px per bit in the wrist camera's native 640x480 frame at 0.45 m, 2.9 px in its 320x240 video, and 1.6 px in a
 640x480 ceiling frame covering 1.6 m of table. Rendered frames are sharp and noise-free, so all of them decode (24 of 24
 corners in the wrist frames, 23 of 24 in that ceiling frame), but the corners are better localised at higher
 resolution: calibration uses one still per camera rendered with `Intrinsics.scaled`, the wrist at 640x480 and the
@@ -42,9 +42,9 @@ _DICTIONARY_SIZES = {"DICT_4X4_50": 50, "DICT_4X4_100": 100, "DICT_5X5_50": 50, 
 _MARKER_BITS = {"DICT_4X4_50": 4, "DICT_4X4_100": 4, "DICT_5X5_50": 5, "DICT_5X5_100": 5,
                 "DICT_6X6_50": 6, "DICT_6X6_100": 6}
 
-# Default board centres: near the four corners of the wrist camera's view at the release pose (camera 0.43 m above
-# (0.5, 0.056), fx 653.7 at 640x480: table x 0.29..0.71 m, y -0.10..0.21 m), each 0.13 x 0.10 m plate about 1 cm inside
-# the view edges, and its inner edge 7 cm in x from the drop point (0.5, 0.0).
+# Default board centres: near the four corners of the wrist camera's view at the release pose (camera 0.453 m above
+# (0.5, 0.056), fx 653.7 at 640x480: table x 0.278..0.722 m, y -0.11..0.22 m), each 0.13 x 0.10 m plate at least 1 cm
+# inside the view edges, and its inner edge 7 cm in x from the drop point (0.5, 0.0).
 _DEFAULT_CENTRES = ((0.365, -0.042), (0.635, -0.042), (0.365, 0.154), (0.635, 0.154))
 
 
@@ -82,11 +82,11 @@ class MarkerConfig:
             ScenarioError: too few ids in the dictionary, not four centres, or overlapping plates.
         """
         if len(self.centres_xy_m) != 4:
-            raise ScenarioError(f"markers.centres_xy_m: expected 4 board centres, got {len(self.centres_xy_m)}")
+            raise ScenarioError(f"centres_xy_m: expected 4 board centres, got {len(self.centres_xy_m)}")
         need = 4 * self.markers_per_board
         have = _DICTIONARY_SIZES[self.dictionary]
         if need > have:
-            raise ScenarioError(f"markers.dictionary: {self.dictionary!r} holds {have} markers, but 4 boards of "
+            raise ScenarioError(f"dictionary: {self.dictionary!r} holds {have} markers, but 4 boards of "
                                 f"{self.squares_x}x{self.squares_y} squares need {need}; choose a larger dictionary "
                                 f"({', '.join(k for k, v in _DICTIONARY_SIZES.items() if v >= need)}) or smaller boards")
         w, h = self.plate_size_m
@@ -94,7 +94,7 @@ class MarkerConfig:
         for i in range(4):
             for j in range(i + 1, 4):
                 if abs(c[i, 0] - c[j, 0]) < w and abs(c[i, 1] - c[j, 1]) < h:
-                    raise ScenarioError(f"markers.centres_xy_m: boards {i} at {tuple(c[i])} and {j} at {tuple(c[j])} "
+                    raise ScenarioError(f"centres_xy_m: boards {i} at {tuple(map(float, c[i]))} and {j} at {tuple(map(float, c[j]))} "
                                         f"overlap; plates are {w:.3f} x {h:.3f} m")
 
     @property

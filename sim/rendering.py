@@ -46,11 +46,15 @@ class CompositingRenderer:
         """(rgb, depth) of the scene without the object, cached per camera pose and scene version."""
         key = (camera.T_world_cam.tobytes(), camera.intrinsics, self.scene_version)
         if key not in self._backgrounds:
-            self._backgrounds[key] = camera.render_rgbd(self.scene_client)
+            rgb, depth = camera.render_rgbd(self.scene_client)
+            rgb.flags.writeable = False  # shared by every frame that does not show the object
+            depth.flags.writeable = False
+            self._backgrounds[key] = (rgb, depth)
         return self._backgrounds[key]
 
     def render(self, camera: PinholeCamera, object_position_m, object_quaternion_xyzw) -> np.ndarray:
-        """(H, W, 3) uint8 RGB of the scene with the object at the given pose."""
+        """(H, W, 3) uint8 RGB of the scene with the object at the given pose (read-only when the object is hidden:
+        the cached background itself)."""
         bg_rgb, bg_depth = self.background(camera)
         self.overlay_client.resetBasePositionAndOrientation(self.overlay_body, list(map(float, object_position_m)),
                                                             list(map(float, object_quaternion_xyzw)))

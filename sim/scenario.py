@@ -14,6 +14,7 @@ from typing import Literal
 
 import yaml
 
+from robots.description import available_descriptions
 from sim.audio.config import AudioConfig, MicArrayConfig
 from sim.config import bounded, from_mapping, to_mapping
 from sim.errors import ScenarioError
@@ -82,9 +83,14 @@ class TableConfig:
     lateral_friction: float = bounded(1.0, 0.0, 2.0)
     restitution: float = bounded(1.0, 0.0, 1.0)
 
+    def contains_xy(self, x_m: float, y_m: float) -> bool:
+        """Whether the world point (x, y) lies within the table's outline (edges included)."""
+        return (abs(x_m - self.center_xy_m[0]) <= self.size_m[0] / 2
+                and abs(y_m - self.center_xy_m[1]) <= self.size_m[1] / 2)
+
     def validate(self) -> None:
         if self.size_m[0] < 1.2:
-            raise ScenarioError(f"table.size_m: length {self.size_m[0]} m is below the 1.2 m minimum")
+            raise ScenarioError(f"size_m: length {self.size_m[0]} m is below the 1.2 m minimum")
 
 
 @dataclass(frozen=True)
@@ -111,7 +117,7 @@ class WristCameraConfig:
 
     def validate(self) -> None:
         if self.width * 3 != self.height * 4:
-            raise ScenarioError(f"wrist_camera: {self.width}x{self.height} is not 4:3; valid sizes are "
+            raise ScenarioError(f"width, height: {self.width}x{self.height} is not 4:3; valid sizes are "
                                 "160x120, 320x240, 640x480, 1280x960")
 
 
@@ -145,12 +151,18 @@ class Scenario:
     audio: AudioConfig = AudioConfig()
 
     def validate(self) -> None:
-        tx, ty = self.table.center_xy_m
-        hx, hy = self.table.size_m[0] / 2, self.table.size_m[1] / 2
-        x, y = self.release.xy_m
-        if not (tx - hx < x < tx + hx and ty - hy < y < ty + hy):
+        if self.robot not in available_descriptions() and not Path(self.robot).is_file():
+            raise ScenarioError(f"robot: {self.robot!r} is not a robot description; choose one of "
+                                f"{', '.join(available_descriptions())} or give a path to a robots/*.yaml file")
+        if not self.table.contains_xy(*self.release.xy_m):
+            tx, ty = self.table.center_xy_m
+            hx, hy = self.table.size_m[0] / 2, self.table.size_m[1] / 2
             raise ScenarioError(f"release.xy_m: {self.release.xy_m} lies off the table "
                                 f"(x in ({tx - hx:.3f}, {tx + hx:.3f}), y in ({ty - hy:.3f}, {ty + hy:.3f}))")
+        frame_period_s = 1.0 / self.wrist_camera.fps
+        if self.physics.time_step_s > frame_period_s / 2:
+            raise ScenarioError(f"physics.time_step_s: {self.physics.time_step_s} s is more than half the camera frame "
+                                f"period ({frame_period_s:.4f} s at {self.wrist_camera.fps} fps); frames would repeat")
         if self.ceiling_camera.fps != self.wrist_camera.fps:
             raise ScenarioError(f"ceiling_camera.fps: {self.ceiling_camera.fps} differs from wrist_camera.fps "
                                 f"{self.wrist_camera.fps}; both cameras run at one frame rate (30 in the paper)")

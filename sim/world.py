@@ -98,14 +98,23 @@ class DropWorld:
         self.scenario = scenario
         self.robot = robot or load_robot_description(scenario.robot)
         self.client = connect(gui)
-        self._build()
+        self.renderer: CompositingRenderer | None = None
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
         self._reset_drop_state()
 
     def _reset_drop_state(self) -> None:
         """Forget the previous drop's contacts, clock and rest detection."""
         self.contacts = ContactLog(self.scenario.physics.time_step_s)
+        self.steps = 0
         self.time_s = 0.0
         self.released = False
+        self._disturbance: ReleaseDisturbance | None = None
+        self.release_q: np.ndarray | None = None
+        self.release_camera: PinholeCamera | None = None
         self._touching: set[str] = set()
         self._rest_since_s: float | None = None
         self.rest_time_s: float | None = None
@@ -250,14 +259,13 @@ class DropWorld:
         """Open the fingers at once and give the object its release velocities. Sim time is 0 at this instant."""
         if self.released:
             raise RuntimeError("the object was already released")
-        d = getattr(self, "_disturbance", None)
+        d = self._disturbance
         if d is None:
-            raise RuntimeError("call prepare_release(rng) before release()")
+            raise RuntimeError("call prepare_release(rng) before release() (or it failed: see its error)")
         self.set_arm(self.release_q, self.robot.finger_open_m)
         self.client.resetBaseVelocity(self.object_id, d.linear_velocity_mps.tolist(),
                                       d.angular_velocity_rad_s.tolist())
         self.released = True
-        self.time_s = 0.0
 
     # --- stepping -----------------------------------------------------------------------------------------------
     def object_state(self) -> ObjectState:
@@ -284,7 +292,8 @@ class DropWorld:
         c, ph = self.client, self.scenario.physics
         before = self.object_state()
         c.stepSimulation()
-        self.time_s += ph.time_step_s
+        self.steps += 1
+        self.time_s = self.steps * ph.time_step_s  # counted, not summed: no drift over long runs
         after = self.object_state()
         by_surface: dict[str, list] = {}
         for cp in c.getContactPoints(bodyA=self.object_id):
@@ -320,15 +329,16 @@ class DropWorld:
         return after
 
     def on_table(self, position_m: np.ndarray) -> bool:
-        """Whether a point lies over the table top (within its outline, above the floor region)."""
+        """Whether a point lies on the table: within its outline and above its underside."""
         t = self.scenario.table
-        return (abs(position_m[0] - t.center_xy_m[0]) <= t.size_m[0] / 2
-                and abs(position_m[1] - t.center_xy_m[1]) <= t.size_m[1] / 2 and position_m[2] > -t.thickness_m)
+        return t.contains_xy(position_m[0], position_m[1]) and position_m[2] > -t.thickness_m
 
     # --- lifetime -----------------------------------------------------------------------------------------------
     def close(self) -> None:
-        if self.client is not None:
+        if self.renderer is not None:
             self.renderer.close()
+            self.renderer = None
+        if self.client is not None:
             self.client.disconnect()
             self.client = None
 

@@ -54,6 +54,12 @@ def _write(tmp_path, data) -> Path:
     ({"table": {"size_m": [1.6, 1.0]}}, ["audio.impact.table", "table.size_m"]),
     ({"table": {"size_m": [1.0, 1.0]}}, ["table.size_m", "1.2 m minimum"]),
     ({"audio": {"rt60": 0.3}}, ["audio", "rt60", "valid keys"]),
+    ({"robot": "gen4"}, ["robot", "'gen4'", "gen3"]),
+    ({"physics": {"time_step_s": 0.01}, "wrist_camera": {"fps": 60.0}, "ceiling_camera": {"fps": 60.0}},
+     ["physics.time_step_s", "frame period"]),
+    ({"audio": {"clock": {"lead_range_s": [0.3, 0.1]}}}, ["audio.clock.lead_range_s", "exceeds"]),
+    ({"microphones": {"channel_order": [0, 0, 1, 2, 3, 4, 5]}}, ["microphones.channel_order", "permutation"]),
+    ({"markers": {"centres_xy_m": [[0.4, 0.0]] * 4}}, ["markers.centres_xy_m", "boards 0 at (0.4, 0.0)"]),
 ])
 def test_bad_scenarios_name_the_key_and_the_choices(tmp_path, data, words):
     with pytest.raises(ScenarioError) as err:

@@ -176,3 +176,17 @@ def test_an_object_dropped_at_the_table_edge_falls_to_the_floor_and_is_flagged()
     assert "floor" in {i.surface for i in rec.contacts.impacts()}
     kept = simulate_drop(load_scenario("cube_30cm"), seed=0, cameras=(), audio=False)
     assert not kept.left_table
+
+
+def test_release_needs_a_successful_prepare_release():
+    from sim.errors import ReleasePoseError
+
+    far = load_scenario("cube_30cm")
+    far = far.replace(release=dataclasses.replace(far.release, xy_m=(1.1, 0.0)))   # on the table, out of reach
+    with DropWorld(far) as world:
+        with pytest.raises(RuntimeError, match="prepare_release"):
+            world.release()
+        with pytest.raises(ReleasePoseError, match="out of reach"):
+            world.prepare_release(np.random.default_rng(0))
+        with pytest.raises(RuntimeError, match="prepare_release"):
+            world.release()

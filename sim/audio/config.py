@@ -158,12 +158,12 @@ class ImpactSoundConfig:
         self.validate()
 
     def validate(self) -> None:
-        _check_range_pair("impact.contact_duration_range_s", self.contact_duration_range_s)
+        _check_range_pair("contact_duration_range_s", self.contact_duration_range_s)
         if len(self.object_mode_frequencies_hz) != len(self.object_mode_amplitudes):
-            raise ScenarioError(f"impact.object_mode_amplitudes: {len(self.object_mode_amplitudes)} values for "
+            raise ScenarioError(f"object_mode_amplitudes: {len(self.object_mode_amplitudes)} values for "
                                 f"{len(self.object_mode_frequencies_hz)} object_mode_frequencies_hz")
         if len(self.hard_surface_mode_frequencies_hz) != len(self.hard_surface_mode_amplitudes):
-            raise ScenarioError(f"impact.hard_surface_mode_amplitudes: {len(self.hard_surface_mode_amplitudes)} "
+            raise ScenarioError(f"hard_surface_mode_amplitudes: {len(self.hard_surface_mode_amplitudes)} "
                                 f"values for {len(self.hard_surface_mode_frequencies_hz)} frequencies")
 
 
@@ -206,14 +206,14 @@ class FrictionSoundConfig:
         self.validate()
 
     def validate(self) -> None:
-        _check_range_pair("friction.band_centre_range_hz", self.band_centre_range_hz)
+        _check_range_pair("band_centre_range_hz", self.band_centre_range_hz)
 
 
 @dataclass(frozen=True)
 class RoomConfig:
     """Room reverberation: image sources (pyroomacoustics ShoeBox) plus a statistical late tail.
 
-    `pyroomacoustics.inverse_sabine` turns RT60 and size into wall absorption and an image order; the order is capped
+    Sabine's formula turns RT60 and size into wall absorption and an image order; the order is capped
     at `max_image_order` for speed. The image sources are complete up to a time t_c set by the cap; beyond it a
     diffuse, exponentially decaying noise tail with the nominal RT60 takes over, level-matched to the image sources
     (t_c = 42 ms for order 8 in the default room). The table is not an obstacle in the room model: the floor's
@@ -250,10 +250,10 @@ class RoomConfig:
         self.validate()
 
     def validate(self) -> None:
-        _check_range_pair("room.rt60_range_s", self.rt60_range_s)
+        _check_range_pair("rt60_range_s", self.rt60_range_s)
         for i, (o, s) in enumerate(zip(self.world_origin_in_room_m, self.size_m)):
             if not 0.0 < o < s:
-                raise ScenarioError(f"room.world_origin_in_room_m[{i}]: {o!r} lies outside the room (0, {s!r})")
+                raise ScenarioError(f"world_origin_in_room_m[{i}]: {o!r} lies outside the room (0, {s!r})")
 
 
 @dataclass(frozen=True)
@@ -298,7 +298,7 @@ class NoiseConfig:
         self.validate()
 
     def validate(self) -> None:
-        _check_range_pair("noise.ambient_band_hz", self.ambient_band_hz)
+        _check_range_pair("ambient_band_hz", self.ambient_band_hz)
 
 
 @dataclass(frozen=True)
@@ -314,7 +314,7 @@ class ClockConfig:
         self.validate()
 
     def validate(self) -> None:
-        _check_range_pair("clock.lead_range_s", self.lead_range_s)
+        _check_range_pair("lead_range_s", self.lead_range_s)
 
 
 @dataclass(frozen=True)

@@ -60,7 +60,9 @@ def diffuse_spectrum(mics_m: np.ndarray, n: int, fs: int, speed_of_sound_mps: fl
     vals, vecs = np.linalg.eigh(np.sinc(2.0 * centres[:, None, None] * dist[None] / speed_of_sound_mps))
     mix = vecs * np.sqrt(np.clip(vals, 0.0, None))[:, None, :]  # (G, M, M): mix mix^T = coherence
     z = z.reshape(2, m, n_bands, per_band).transpose(2, 1, 0, 3).reshape(n_bands, m, 2 * per_band)
-    mixed = np.matmul(mix.astype(np.float32), z).reshape(n_bands, m, 2, per_band)  # (G, M, re/im, B)
+    # einsum's own loop, not BLAS: the sum order must not depend on the thread count (seed reproducibility).
+    mixed = np.einsum("gij,gjk->gik", mix.astype(np.float32), z, optimize=False)
+    mixed = mixed.reshape(n_bands, m, 2, per_band)  # (G, M, re/im, B)
     mixed = (mixed[:, :, 0] + 1j * mixed[:, :, 1]).transpose(1, 0, 2).reshape(m, width)
     spec[:, k0:k1] = mixed[:, : k1 - k0] * shape[: k1 - k0]
     power = _power_of_spectrum(spec[:, k0:k1], n, interior=True)

@@ -92,7 +92,9 @@ def draw_room(config: RoomConfig, mics_world_m: np.ndarray, speed_of_sound_mps: 
         rt60 = float(rng.uniform(*config.rt60_range_s))
         j = config.size_jitter_fraction
         size = size * rng.uniform(1.0 - j, 1.0 + j, 3)
-        origin = origin * size / np.asarray(config.size_m) + np.r_[rng.uniform(-1, 1, 2) * config.origin_jitter_m, 0.0]
+        # Scale and jitter the table's place in x and y only: the floor stays table.height_m below the table top.
+        origin = origin.copy()
+        origin[:2] = origin[:2] * size[:2] / np.asarray(config.size_m)[:2] + rng.uniform(-1, 1, 2) * config.origin_jitter_m
     mics_room = np.asarray(mics_world_m, dtype=float) + origin
     margin = 0.1
     lo = margin - mics_room.min(axis=0)
@@ -216,10 +218,10 @@ class RoomReverb:
         t_end = self.draw.complete_s
         t_fade = t_end - _FADE_S
         t0 = max(t_fade - _MATCH_S, 0.0)
-        a, b = int(t0 * fs), int(t_fade * fs)
+        a, b = int(t0 * fs), min(int(t_fade * fs), reference_rir.shape[1])
         rate = 3.0 * math.log(10.0) / rt60  # amplitude decay exp(-rate t) reaches -60 dB at RT60
-        seg = reference_rir[:, a:b] if b <= reference_rir.shape[1] else np.zeros((reference_rir.shape[0], 0))
-        t = np.arange(a, b) / fs
+        seg = reference_rir[:, a:b] if b > a else np.zeros((reference_rir.shape[0], 0))
+        t = np.arange(a, max(a, b)) / fs
         model = np.exp(-2.0 * rate * t)
         energy = float(np.mean(np.square(seg))) if seg.size else 0.0
         level = math.sqrt(energy / float(np.mean(model))) if energy > 0 and len(model) else 0.0

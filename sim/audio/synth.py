@@ -1,6 +1,6 @@
 """The entry point: synthesise a drop's 7-channel clip from its contact log.
 
-Signal chain per sound event (an impact, or a group of sliding frames on one surface within 5 cm):
+Signal chain per sound event (an impact, or the sliding frames on one surface in one 5 cm grid cell):
 
     force f (N·s per sample) -> [direct + table-image paths per microphone, fractional delays, 1/r]
                               + [f * room reflections RIR of the contact's cell]   -> "force at the microphones"
@@ -33,7 +33,7 @@ from sim.audio.propagation import PAD, render_batch, table_image_paths
 from sim.audio.room import RoomReverb
 from sim.contacts import ContactLog
 
-FRICTION_GROUP_M = 0.05  # sliding frames within this distance share one modal response
+FRICTION_GROUP_M = 0.05  # sliding frames in one grid cell of this size share one modal response
 
 
 @dataclass(frozen=True)
