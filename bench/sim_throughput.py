@@ -4,17 +4,24 @@
 
 Prints, for 320x240 and 640x480 rendering, the median wall time per 3 s drop, its parts (world set-up, physics,
 rendering, audio synthesis) and the real-time factor (simulated seconds per wall second). Target: at most 1.5 s per
-drop at 320x240. Run it on an otherwise idle machine; it uses one process.
+drop at 320x240. Run it on an otherwise idle machine; it uses one process with one BLAS/OpenMP thread
+(OMP/OPENBLAS/MKL_NUM_THREADS are set to 1 at start).
 """
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import os
-import statistics
 
-from sim.drop import simulate_drop
-from sim.scenario import load_scenario
+# One thread for the numeric libraries, so that "one core" is true: they read these when they are first imported, so
+# this must come before numpy (imported by sim) is.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import statistics  # noqa: E402
+
+from sim.drop import simulate_drop  # noqa: E402
+from sim.scenario import load_scenario  # noqa: E402
 
 
 def main() -> None:
@@ -22,7 +29,6 @@ def main() -> None:
     parser.add_argument("--scenario", default="cube_30cm")
     parser.add_argument("--drops", type=int, default=10, help="drops per resolution (default 10)")
     args = parser.parse_args()
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     base = load_scenario(args.scenario)
     print(f"scenario {base.name}, {args.drops} drops per resolution, seeds 0..{args.drops - 1}, one process")
     print(f"{'render':>9} {'total s':>8} {'setup':>6} {'physics':>8} {'render':>7} {'audio':>6} {'RTF':>6}")
