@@ -103,7 +103,7 @@ def observed_trajectory(wrist_track: np.ndarray, length: int = OBSERVED_LEN) -> 
         TrajectoryError: the track has no valid frame.
     """
     arr = _check_track(wrist_track, "wrist_track")
-    ok = np.isfinite(arr).all(axis=1)
+    ok = valid_frames(arr)
     if not ok.any():
         raise TrajectoryError(f"wrist_track: none of its {len(arr)} frames holds a detection; no observed trajectory")
     return keep_last(arr[ok], length)
@@ -122,7 +122,7 @@ def post_trajectory(ceiling_track_wrist_px: np.ndarray, last_wrist: int, length:
     """
     arr = _check_track(ceiling_track_wrist_px, "ceiling_track")
     after = arr[last_wrist + 1:]
-    after = after[np.isfinite(after).all(axis=1)]
+    after = after[valid_frames(after)]
     if len(after) == 0:
         raise TrajectoryError(f"ceiling_track: no detection after frame {last_wrist} (the last wrist frame) among "
                               f"{len(arr)} frames; no post trajectory")
@@ -183,8 +183,8 @@ def build_trajectory(wrist_track: np.ndarray, ceiling_track: np.ndarray, mapping
     mapped = _map_ceiling(c, mapping)
     observed = observed_trajectory(w[:last + 1], observed_len)
     post = post_trajectory(mapped, last, post_len)
-    n_obs = int(np.isfinite(w[:last + 1]).all(axis=1).sum())
-    n_post = int(np.isfinite(mapped[last + 1:]).all(axis=1).sum())
+    n_obs = int(valid_frames(w[:last + 1]).sum())
+    n_post = int(valid_frames(mapped[last + 1:]).sum())
     return DropTrajectory(observed, post, np.concatenate([observed, post]), last, n_obs, n_post)
 
 
@@ -325,8 +325,8 @@ def exclusion_reasons(wrist_track: np.ndarray, ceiling_track: np.ndarray, *, lef
         raise TrajectoryError(f"wrist_track has {len(w)} frames but ceiling_track has {len(c)}; they must share the "
                               f"frame clock")
     reasons: set[str] = set()
-    w_ok = np.isfinite(w).all(axis=1)
-    c_ok = np.isfinite(c).all(axis=1)
+    w_ok = valid_frames(w)
+    c_ok = valid_frames(c)
     last = last_wrist_frame(w)
     if last is None:
         reasons.add(NOT_SEEN_BY_WRIST_CAMERA)
@@ -334,7 +334,8 @@ def exclusion_reasons(wrist_track: np.ndarray, ceiling_track: np.ndarray, *, lef
         reasons.add(NEVER_LEFT_WRIST_VIEW)
     has_post = last is not None and not w_ok[-1]  # a post part is defined only after the object left the wrist view
     post_ok = c_ok[last + 1:] if has_post else c_ok[:0]
-    if len(c_ok) == 0 or not c_ok[-1] or (has_post and not post_ok.any()):
+    # A post part always holds the last frame, so "no valid post frame" is covered by the last-frame test.
+    if len(c_ok) == 0 or not c_ok[-1]:
         reasons.add(LOST_BY_CEILING_CAMERA)
     elif has_post and max_post_gap_frames is not None:
         gap = run = 0
@@ -368,10 +369,7 @@ def end_point_px(complete: np.ndarray) -> np.ndarray:
 def pixels_to_table_xy(uv: np.ndarray, H_px_from_table: np.ndarray) -> np.ndarray:
     """(N, 2) pixels -> (N, 2) world xy (m) on a plane, with that plane's (3, 3) world-xy -> pixel homography."""
     pts = _check_track(np.atleast_2d(uv), "uv")
-    Hinv = np.linalg.inv(np.asarray(H_px_from_table, dtype=float))
-    h = pts @ Hinv[:, :2].T + Hinv[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return h[:, :2] / h[:, 2:3]
+    return apply_homography(np.linalg.inv(np.asarray(H_px_from_table, dtype=float)), pts)
 
 
 def end_point_world(complete: np.ndarray, wrist_camera: Any, plane_z_m: float = 0.0) -> np.ndarray:

@@ -6,8 +6,8 @@ import pybullet as pb
 import pytest
 from pybullet_utils import bullet_client
 
-from perception.calibration import (TablePlaneMapping, apply_homography, calibrate_table_plane,
-                                    detect_charuco_corners)
+from perception.calibration import (TablePlaneMapping, apply_homography, calibrate_from_detections,
+                                    calibrate_table_plane, detect_charuco_corners)
 from perception.errors import CalibrationError
 from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
 from sim.config import from_mapping
@@ -83,6 +83,15 @@ def test_mapping_matches_camera_models_from_high_res_stills(world):
     for size in ((640, 480), (320, 240)):
         err = true_error_grid(mapping.rescaled(size, size), at(WRIST_640, *size), at(CEILING_640, *size))
         assert err.max() <= 2.0 * size[0] / 640, f"{size}: max {err.max():.3f} px, median {np.median(err):.3f} px"
+
+
+def test_fitting_from_detections_equals_calibrating_from_the_images(world):
+    """The dataset generator detects the corners once (it stores the counts) and fits from those detections."""
+    client, _ = world
+    w_img, c_img = WRIST_640.render(client), at(CEILING_640, 1280, 960).render(client)
+    direct = calibrate_table_plane(w_img, c_img, CONFIG)
+    fitted = calibrate_from_detections(detect_charuco_corners(w_img, CONFIG), detect_charuco_corners(c_img, CONFIG))
+    assert fitted.to_dict() == direct.to_dict()
 
 
 def test_mapping_from_video_resolution_frames(world):

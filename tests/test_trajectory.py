@@ -160,7 +160,7 @@ def test_each_exclusion_reason(reason):
     assert tj.exclusion_reasons(w, c, **flags) == (reason,)
 
 
-def test_ceiling_exclusions_gap_and_missing_post():
+def test_ceiling_exclusions_by_the_post_gap_rule():
     w, c = drop(30, 90)
     c[60:] = c[59]
     gap = c.copy()
@@ -169,9 +169,19 @@ def test_ceiling_exclusions_gap_and_missing_post():
     assert tj.exclusion_reasons(w, gap, at_rest=True, max_post_gap_frames=None) == ()
     gap[41] = c[41]  # two runs of 1 and 14 frames
     assert tj.exclusion_reasons(w, gap, at_rest=True) == ()
-    none_after = c.copy()
-    none_after[30:-1] = NAN  # only the last frame: allowed by the end test, but a 59-frame gap
-    assert tj.exclusion_reasons(w, none_after, at_rest=True) == (tj.LOST_BY_CEILING_CAMERA,)
+    only_last = c.copy()
+    only_last[30:-1] = NAN  # only the last frame: allowed by the end test, but a 59-frame gap
+    assert tj.exclusion_reasons(w, only_last, at_rest=True) == (tj.LOST_BY_CEILING_CAMERA,)
+    assert tj.exclusion_reasons(w, only_last, at_rest=True, max_post_gap_frames=59) == ()
+    assert tj.exclusion_reasons(w, only_last, at_rest=True, max_post_gap_frames=58) == (tj.LOST_BY_CEILING_CAMERA,)
+
+
+def test_pixels_to_table_xy_inverts_the_plane_homography():
+    camera = PinholeCamera(Intrinsics(640, 480, 653.7, 653.7, 319.5, 239.5), look_down_pose([0.5, 0.056, 0.43]))
+    xy = np.array([[0.5, 0.0], [0.62, -0.3], [0.3, 0.2]])
+    uv = camera.project(np.column_stack([xy, np.zeros(3)]))
+    np.testing.assert_allclose(tj.pixels_to_table_xy(uv, camera.table_homography(0.0)), xy, atol=1e-9)
+    assert np.isnan(tj.pixels_to_table_xy(np.array([[NAN, NAN]]), camera.table_homography(0.0))).all()
 
 
 def test_rest_inferred_from_the_ceiling_track_when_no_flag():
