@@ -18,8 +18,10 @@ The file format is in docs/dataset_format.md; the modules are `perception.datase
 `perception.dataset_generate` (generation), `perception.dataset_stats` (Fig. 4), `perception.audio_features` and
 `perception.torch_dataset` (model inputs).
 
-Exit codes: 0 done, 1 a dataset failed its check or the simulation failed repeatedly, 2 bad input (unknown scenario,
-a folder holding another dataset, a missing or foreign dataset), 130 interrupted (rerun the command to resume).
+Exit codes: 0 done; 1 a drop file failed its check, the camera calibration failed, the simulation failed repeatedly or
+a worker process died; 2 bad input (unknown scenario, bad numbers, a folder holding another dataset, a missing,
+foreign or damaged dataset manifest) or an operating-system error (an --out/--plot/--json path that cannot be
+written, a full disk: fix it and rerun, generation resumes); 130 interrupted (rerun the command to resume).
 """
 from __future__ import annotations
 
@@ -54,8 +56,8 @@ def _cmd_generate(args) -> int:
     except GenerationInterrupted as exc:
         _error(str(exc))
         return 130
-    except KeyboardInterrupt:
-        _error(f"interrupted before any drop was simulated; run the same command again to resume")
+    except KeyboardInterrupt:  # outside the drop loop (calibrating, checking or finishing)
+        _error("interrupted; the files written so far are complete: run the same command again to resume")
         return 130
     except (GenerationConflict, SimError) as exc:
         _error(str(exc))
@@ -67,7 +69,8 @@ def _cmd_generate(args) -> int:
         _error(str(exc))
         return 1
     except OSError as exc:
-        _error(f"{exc}")
+        _error(f"{_os_error(exc)}; the files written so far are complete: fix the cause and run the same command "
+               f"again to resume")
         return 2
     rate = res.processed_now / res.seconds if res.seconds > 0 else float("nan")
     print(f"{res.path}: {res.accepted} accepted drops of {res.attempted} seeds; this run simulated "
@@ -75,6 +78,13 @@ def _cmd_generate(args) -> int:
     if res.exclusions:
         print("  exclusions: " + ", ".join(f"{k} {v}" for k, v in sorted(res.exclusions.items())))
     return 0
+
+
+def _os_error(exc: OSError) -> str:
+    """One line for an OSError: what failed and on which path."""
+    what = exc.strerror or str(exc) or type(exc).__name__
+    path = f": {exc.filename}" if exc.filename else ""
+    return f"I/O error ({type(exc).__name__}): {what}{path}"
 
 
 def _cmd_stats(args) -> int:
@@ -90,16 +100,22 @@ def _cmd_stats(args) -> int:
     except DatasetError as exc:  # a drop file failed its check
         _error(str(exc))
         return 1
+    except OSError as exc:  # e.g. --plot / --json cannot be written
+        _error(_os_error(exc))
+        return 2
     return 0
 
 
 def _cmd_verify(args) -> int:
     try:
         ds = open_dataset(args.folder)
+        errors = ds.verify()
     except DatasetError as exc:
         _error(str(exc))
         return 2
-    errors = ds.verify()
+    except OSError as exc:
+        _error(_os_error(exc))
+        return 2
     for e in errors:
         print(f"bad: {e}", file=sys.stderr)
     print(f"{ds.path}: {len(ds) - len(errors)} of {len(ds)} drop files good")

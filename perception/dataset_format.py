@@ -9,8 +9,8 @@ Layout of a dataset folder (documented for readers without this code in docs/dat
     features/<hash>/...       audio-feature cache of perception.torch_dataset (optional)
 
 Every drop file carries `checksum`: the sha256 over its other arrays in sorted key order (see `array_checksum`). The
-loader checks it, the keys, the dtypes and the format version of each file when it reads it; any failure raises
-`DatasetError` naming the file.
+loader checks it, the keys, the exact dtypes and shapes and the format version of each file when it reads it; any
+failure to read or parse a file raises `DatasetError` naming the file.
 """
 from __future__ import annotations
 
@@ -19,8 +19,6 @@ import json
 import os
 import re
 import tempfile
-import zipfile
-import zlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,40 +40,43 @@ AUDIO_SCALE = 32767.0  # float full scale 1.0 <-> int16 32767
 _DROP_RE = re.compile(r"^drop_(\d{6,})\.npz$")
 _REJECTED_RE = re.compile(r"^seed_(\d{6,})\.json$")
 
-# key -> (dtype kind(s) accepted, number of dimensions); every drop file holds exactly these keys plus `checksum`.
-DROP_KEYS: dict[str, tuple[str, int]] = {
-    "format_version": ("i", 0),
-    "seed": ("i", 0),
-    "scenario_name": ("U", 0),
-    "exclusion_reason": ("U", 0),
-    "audio": ("i", 2),                       # int16 (7, samples) PCM, channels first
-    "sample_rate": ("i", 0),
-    "audio_start_time_s": ("f", 0),
-    "frame_times_s": ("f", 1),
-    "wrist_track_px": ("f", 2),
-    "ceiling_track_px": ("f", 2),
-    "observed_px": ("f", 2),
-    "post_px": ("f", 2),
-    "complete_px": ("f", 2),
-    "last_wrist_frame": ("i", 0),
-    "n_observed": ("i", 0),
-    "n_post": ("i", 0),
-    "true_t_s": ("f", 1),
-    "true_position_m": ("f", 2),
-    "end_position_m": ("f", 1),
-    "end_xy_m": ("f", 1),
-    "end_wrist_px": ("f", 1),
-    "ends_outside_wrist_view": ("b", 0),
-    "n_impacts": ("i", 0),
-    "first_impact_t_s": ("f", 0),
-    "first_impact_xy_m": ("f", 1),
-    "last_impact_t_s": ("f", 0),
-    "travel_after_first_impact_m": ("f", 0),
-    "path_after_first_impact_m": ("f", 0),
-    "rest_time_s": ("f", 0),
-    "audio_peak_times_s": ("f", 1),
-    "bounce_duration_s": ("f", 0),
-    "true_bounce_duration_s": ("f", 0),
+# key -> (exact dtype, shape); every drop file holds exactly these keys plus `checksum`. A shape entry is a fixed length
+# or a letter naming a length that must be the same wherever the letter appears within one file: T video frames,
+# N audio samples, M true-trajectory samples, P audio peaks. Strings ("U") may have any length.
+_I8, _F8, _F4 = "<i8", "<f8", "<f4"
+DROP_KEYS: dict[str, tuple[str, tuple]] = {
+    "format_version": (_I8, ()),
+    "seed": (_I8, ()),
+    "scenario_name": ("U", ()),
+    "exclusion_reason": ("U", ()),
+    "audio": ("<i2", (7, "N")),              # int16 (7, samples) PCM, channels first
+    "sample_rate": (_I8, ()),
+    "audio_start_time_s": (_F8, ()),
+    "frame_times_s": (_F8, ("T",)),
+    "wrist_track_px": (_F8, ("T", 2)),
+    "ceiling_track_px": (_F8, ("T", 2)),
+    "observed_px": (_F8, (65, 2)),
+    "post_px": (_F8, (70, 2)),
+    "complete_px": (_F8, (135, 2)),
+    "last_wrist_frame": (_I8, ()),
+    "n_observed": (_I8, ()),
+    "n_post": (_I8, ()),
+    "true_t_s": (_F4, ("M",)),
+    "true_position_m": (_F4, ("M", 3)),
+    "end_position_m": (_F8, (3,)),
+    "end_xy_m": (_F8, (2,)),
+    "end_wrist_px": (_F8, (2,)),
+    "ends_outside_wrist_view": ("|b1", ()),
+    "n_impacts": (_I8, ()),
+    "first_impact_t_s": (_F8, ()),
+    "first_impact_xy_m": (_F8, (2,)),
+    "last_impact_t_s": (_F8, ()),
+    "travel_after_first_impact_m": (_F8, ()),
+    "path_after_first_impact_m": (_F8, ()),
+    "rest_time_s": (_F8, ()),
+    "audio_peak_times_s": (_F8, ("P",)),
+    "bounce_duration_s": (_F8, ()),
+    "true_bounce_duration_s": (_F8, ()),
 }
 CHECKSUM_KEY = "checksum"
 
@@ -136,12 +137,18 @@ def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_bytes(path, lambda f: f.write(text.encode()))
 
 
+def is_temp_name(name: str) -> bool:
+    """True for the name of an `atomic_write_bytes` temporary file (`.<name>.<random>.tmp`)."""
+    return name.startswith(".") and name.endswith(".tmp")
+
+
 def remove_temp_files(folder: Path) -> int:
-    """Delete leftovers of interrupted atomic writes (`.*.tmp`) in `folder`; returns how many."""
+    """Delete leftovers of interrupted atomic writes (`.*.tmp`, see `is_temp_name`) in `folder` (not its sub-folders);
+    returns how many."""
     n = 0
     if folder.is_dir():
         for p in folder.iterdir():
-            if p.name.startswith(".") and p.name.endswith(".tmp"):
+            if is_temp_name(p.name) and p.is_file():
                 try:
                     p.unlink()
                     n += 1
@@ -177,51 +184,91 @@ def array_checksum(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def check_drop_arrays(arrays: dict[str, np.ndarray]) -> str | None:
+    """None when `arrays` (the keys of DROP_KEYS, `checksum` optional) have the exact dtypes and shapes of the format,
+    else a message naming the first bad field."""
+    lengths: dict[str, int] = {}
+    for key, (dtype, shape) in DROP_KEYS.items():
+        arr = arrays[key]
+        if dtype == "U":
+            ok_dtype = arr.dtype.kind == "U"
+        else:
+            ok_dtype = arr.dtype == np.dtype(dtype)
+        ok_shape = arr.ndim == len(shape)
+        if ok_shape:
+            for n, want in zip(arr.shape, shape):
+                if isinstance(want, str):
+                    want = lengths.setdefault(want, int(n))
+                if int(n) != want:
+                    ok_shape = False
+                    break
+        if not (ok_dtype and ok_shape):
+            dims = ", ".join(str(d) for d in shape) + ("," if len(shape) == 1 else "")
+            expected = "str" if dtype == "U" else np.dtype(dtype).name
+            same = [f"{d}={lengths[d]}" for d in shape if isinstance(d, str) and d in lengths]
+            return (f"field {key!r} has dtype {arr.dtype} and shape {tuple(arr.shape)}, expected {expected} ({dims})"
+                    + (f" with {', '.join(same)} as in the other fields" if same and ok_dtype else ""))
+    return None
+
+
 def write_drop_file(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Check `arrays` against DROP_KEYS, add the checksum and write them atomically as a compressed .npz."""
+    """Check `arrays` against DROP_KEYS (keys, exact dtypes and shapes), add the checksum and write them atomically as
+    a compressed .npz.
+
+    Raises:
+        DatasetError: the arrays do not match the format. OSError: the file could not be written (e.g. disk full).
+    """
     missing = [k for k in DROP_KEYS if k not in arrays]
     extra = [k for k in arrays if k not in DROP_KEYS]
     if missing or extra:
         raise DatasetError(f"{path}: drop arrays do not match the format (missing {missing}, unexpected {extra})")
     data = {k: np.asarray(arrays[k]) for k in DROP_KEYS}
+    problem = check_drop_arrays(data)
+    if problem:
+        raise DatasetError(f"{path}: drop arrays do not match the format: {problem}")
     data[CHECKSUM_KEY] = np.asarray(array_checksum(data))
     atomic_write_bytes(Path(path), lambda f: np.savez_compressed(f, **data))
 
 
 def read_drop_file(path: Path) -> dict[str, np.ndarray]:
-    """All arrays of one drop file, checked (keys, dtypes, format version, checksum).
+    """All arrays of one drop file, checked (keys, exact dtypes and shapes, format version, checksum).
 
     Raises:
-        DatasetError: the file is missing, not an .npz, truncated, foreign (other keys), of another format version
-            or its checksum does not match; the message names the file.
+        DatasetError: the file is missing, unreadable, not an .npz, truncated or otherwise damaged, foreign (other
+            keys), of another format version, has a field of the wrong dtype or shape, or its checksum does not match;
+            the message names the file. No other exception escapes for a bad file.
     """
     path = Path(path)
     try:
-        npz = np.load(path, allow_pickle=False)
-        if not isinstance(npz, np.lib.npyio.NpzFile):
-            raise ValueError("a single .npy array, not an .npz archive")
-        with npz:
-            keys = set(npz.files)
-            data = {k: npz[k] for k in npz.files}
+        return _read_drop_file(path)
+    except DatasetError:
+        raise
     except FileNotFoundError:
         raise DatasetError(f"{path}: drop file is missing") from None
-    except (zipfile.BadZipFile, ValueError, EOFError, OSError, KeyError, zlib.error) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile/zlib/numpy raise many types for damaged bytes
         raise DatasetError(f"{path}: not a readable drop file (corrupt or truncated: {type(exc).__name__}: {exc})") \
             from None
-    expected = set(DROP_KEYS) | {CHECKSUM_KEY}
-    if keys != expected:
-        missing = sorted(expected - keys)
-        extra = sorted(keys - expected)
-        raise DatasetError(f"{path}: not a drop file of this format (missing keys {missing[:6]}"
-                           f"{'...' if len(missing) > 6 else ''}, unexpected keys {extra[:6]})")
+
+
+def _read_drop_file(path: Path) -> dict[str, np.ndarray]:
+    npz = np.load(path, allow_pickle=False)
+    if not isinstance(npz, np.lib.npyio.NpzFile):
+        raise ValueError("a single .npy array, not an .npz archive")
+    with npz:
+        keys = set(npz.files)
+        expected = set(DROP_KEYS) | {CHECKSUM_KEY}
+        if keys != expected:
+            missing = sorted(expected - keys)
+            extra = sorted(keys - expected)
+            raise DatasetError(f"{path}: not a drop file of this format (missing keys {missing[:6]}"
+                               f"{'...' if len(missing) > 6 else ''}, unexpected keys {extra[:6]})")
+        data = {k: npz[k] for k in npz.files}
     version = data["format_version"]
     if version.shape != () or version.dtype.kind != "i" or int(version) != FORMAT_VERSION:
         raise DatasetError(f"{path}: drop file format_version {version!r}, this code reads version {FORMAT_VERSION}")
-    for key, (kind, ndim) in DROP_KEYS.items():
-        arr = data[key]
-        if arr.dtype.kind != kind or arr.ndim != ndim:
-            raise DatasetError(f"{path}: key {key!r} has dtype {arr.dtype} and {arr.ndim} dimensions, expected kind "
-                               f"{kind!r} with {ndim}")
+    problem = check_drop_arrays(data)
+    if problem:
+        raise DatasetError(f"{path}: {problem}")
     stored = data[CHECKSUM_KEY]
     if stored.dtype.kind != "U" or stored.shape != ():
         raise DatasetError(f"{path}: checksum entry is not a string")
@@ -259,7 +306,47 @@ def read_manifest(folder: Path) -> dict:
     if version != FORMAT_VERSION:
         raise DatasetError(f"{path}: format_version {version!r}; this code reads version {FORMAT_VERSION} "
                            f"(regenerate the dataset or use a matching software version)")
+    problem = _manifest_problem(manifest)
+    if problem:
+        raise DatasetError(f"{path}: damaged manifest: {problem}")
     return manifest
+
+
+# Keys every manifest has (dotted: nested) with their JSON type; a complete one also has MANIFEST_COMPLETE_KEYS.
+_NUMBER = (int, float)
+MANIFEST_REQUIRED_KEYS: dict[str, type | tuple[type, ...]] = {
+    "state": str, "base_seed": int, "count": int, "scenario": dict, "generation": dict,
+    "calibration": dict, "calibration.mapping": dict, "calibration.mapping.H_wrist_from_ceiling": list,
+    "calibration.mapping.n_corners": int, "calibration.mapping.rms_px": _NUMBER,
+    "calibration.mapping.max_error_px": _NUMBER, "calibration.mapping.wrist_size": list,
+    "calibration.mapping.ceiling_size": list,
+    "cameras": dict,
+    "cameras.wrist": dict, "cameras.wrist.width": int, "cameras.wrist.height": int, "cameras.wrist.K": list,
+    "cameras.wrist.T_world_cam": list,
+    "cameras.ceiling": dict, "cameras.ceiling.width": int, "cameras.ceiling.height": int, "cameras.ceiling.K": list,
+    "cameras.ceiling.T_world_cam": list,
+}
+MANIFEST_COMPLETE_KEYS: dict[str, type | tuple[type, ...]] = {
+    "normalizer": dict, "normalizer.x_range_px": list, "normalizer.y_range_px": list}
+_JSON_TYPE_NAMES = {dict: "an object", list: "an array", str: "a string", int: "an integer", _NUMBER: "a number"}
+
+
+def _manifest_problem(manifest: dict) -> str | None:
+    """None, or what is wrong with the keys of a parsed manifest (the first missing or mistyped key, dotted)."""
+    required = dict(MANIFEST_REQUIRED_KEYS)
+    if manifest.get("state") == "complete":
+        required.update(MANIFEST_COMPLETE_KEYS)
+    for dotted, types in required.items():
+        node: Any = manifest
+        for part in dotted.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return f"required key {dotted!r} is missing"
+            node = node[part]
+        if isinstance(node, bool) or not isinstance(node, types):
+            return f"key {dotted!r} is {json.dumps(node)[:40]}, expected {_JSON_TYPE_NAMES[types]}"
+    if manifest["count"] < 1:
+        return f"key 'count' is {manifest['count']}, expected at least 1"
+    return None
 
 
 def make_split(seeds: Sequence[int], base_seed: int, fractions=(0.8, 0.1, 0.1)) -> dict[str, list[int]]:

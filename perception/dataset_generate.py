@@ -27,6 +27,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version as package_version
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +36,9 @@ import numpy as np
 from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
 from perception.dataset_format import (AUDIO_SCALE, DROPS_DIR, FORMAT_NAME, FORMAT_VERSION, MANIFEST_NAME,
                                        REJECTED_DIR, SPLIT_NAME, DatasetError, atomic_write_json, drop_filename,
-                                       list_drop_seeds, list_rejected_seeds, make_split, read_drop_file,
-                                       read_manifest, rejected_filename, remove_temp_files, write_drop_file)
+                                       is_temp_name, list_drop_seeds, list_rejected_seeds, make_split,
+                                       read_drop_file, read_manifest, rejected_filename, remove_temp_files,
+                                       write_drop_file)
 
 TRUE_TRAJECTORY_RATE_HZ = 250.0  # every 4th step of the 1 ms physics
 SIMULATION_ERROR = "simulation_error"
@@ -103,16 +105,12 @@ def _utc_now() -> str:
 def software_info() -> dict:
     info: dict[str, Any] = {"name": "dropfind", "python": sys.version.split()[0], "numpy": np.__version__}
     try:
-        from importlib.metadata import version
-
-        info["version"] = version("dropfind")
-    except Exception:  # noqa: BLE001 - not installed: keep going
+        info["version"] = package_version("dropfind")
+    except PackageNotFoundError:  # not installed: keep going
         info["version"] = "unknown"
     try:
-        from importlib.metadata import version as _v
-
-        info["pybullet"] = _v("pybullet")
-    except Exception:  # noqa: BLE001
+        info["pybullet"] = package_version("pybullet")
+    except PackageNotFoundError:
         pass
     try:
         root = Path(__file__).resolve().parent.parent
@@ -162,7 +160,7 @@ def calibrate_dataset(scenario) -> dict:
         perception.errors.CalibrationError: fewer than 4 ChArUco corners common to both stills (the arm may hide
             boards from the ceiling camera); the message says how many each camera found.
     """
-    from perception.calibration import calibrate_table_plane, detect_charuco_corners
+    from perception.calibration import calibrate_from_detections, detect_charuco_corners
     from sim.cameras import PinholeCamera
     from sim.drop import drop_seeds
     from sim.markers import calibration_still_intrinsics
@@ -182,7 +180,7 @@ def calibrate_dataset(scenario) -> dict:
         c_img = world.render(ceiling_still)
     w_det = detect_charuco_corners(w_img, scenario.markers, "wrist still")
     c_det = detect_charuco_corners(c_img, scenario.markers, "ceiling still")
-    still = calibrate_table_plane(w_img, c_img, scenario.markers)
+    still = calibrate_from_detections(w_det, c_det)
     mapping = still.rescaled((wrist_cam.intrinsics.width, wrist_cam.intrinsics.height),
                              (ceiling_cam.intrinsics.width, ceiling_cam.intrinsics.height))
     calibration = {
@@ -230,10 +228,11 @@ def _init_worker(ctx: WorkerContext, ignore_sigint: bool = True) -> None:
 
 
 def primary_reason(reasons) -> str:
+    """The first of `reasons` in REASON_PRIORITY (which lists every reason `exclusion_reasons` can return)."""
     for r in REASON_PRIORITY:
         if r in reasons:
             return r
-    return sorted(reasons)[0]
+    raise ValueError(f"no exclusion reason of {list(reasons)} is in REASON_PRIORITY {REASON_PRIORITY}")
 
 
 def _decimated_indices(n: int, time_step_s: float, rate_hz: float) -> np.ndarray:
@@ -244,13 +243,23 @@ def _decimated_indices(n: int, time_step_s: float, rate_hz: float) -> np.ndarray
     return idx
 
 
+def quantise_audio(samples: np.ndarray) -> np.ndarray:
+    """The stored int16 PCM of a float clip (full scale 1.0 <-> 32767, clipped to +-1)."""
+    return np.round(np.clip(samples, -1.0, 1.0) * AUDIO_SCALE).astype(np.int16)
+
+
+def pcm_bounce_peaks(pcm: np.ndarray, clip, options: GenerationOptions):
+    """The audio peaks of a drop, found in its stored PCM (accepted drops and rejection records alike)."""
+    return detect_bounce_peaks(pcm.astype(np.float32) / np.float32(AUDIO_SCALE), clip.sample_rate, clip.start_time_s,
+                               options.peak_picker)
+
+
 def drop_arrays(record, wrist_track: np.ndarray, ceiling_track: np.ndarray, trajectory, options: GenerationOptions,
-                reason: str = "") -> dict[str, np.ndarray]:
+                reason: str = "", pcm: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The arrays of one drop file (see docs/dataset_format.md) from a `sim.drop.DropRecord` and its tracks."""
     clip = record.audio
-    pcm = np.round(np.clip(clip.samples, -1.0, 1.0) * AUDIO_SCALE).astype(np.int16)
-    peaks = detect_bounce_peaks(pcm.astype(np.float32) / np.float32(AUDIO_SCALE), clip.sample_rate, clip.start_time_s,
-                                options.peak_picker)
+    pcm = quantise_audio(clip.samples) if pcm is None else pcm
+    peaks = pcm_bounce_peaks(pcm, clip, options)
     impacts = record.contacts.impacts()
     first = impacts[0] if impacts else None
     idx = _decimated_indices(len(record.t_s), record.scenario.physics.time_step_s, options.true_trajectory_rate_hz)
@@ -298,13 +307,19 @@ def _finite_or_none(x) -> float | None:
 
 
 def process_seed(seed: int) -> dict:
-    """Simulate, track, judge and write one seed (in a worker initialised by `_init_worker`); returns a summary."""
-    from perception.trajectory import build_trajectory, exclusion_reasons
+    """Simulate, track, judge and write one seed (in a worker initialised by `_init_worker`); returns a summary.
+
+    An exception raised by the simulation, the tracking or the trajectory building is recorded as a
+    `simulation_error` rejection; an error while writing the seed's file (OSError such as a full disk, or DatasetError)
+    propagates, so no record is left and a rerun retries the seed.
+    """
+    from perception.trajectory import build_trajectory, exclusion_reasons, valid_frames
     from sim.drop import simulate_drop
 
     sc, mapping, tracker, out, options = (_CTX["scenario"], _CTX["mapping"], _CTX["tracker"], _CTX["out"],
                                           _CTX["options"])
     t0 = time.perf_counter()
+    arrays = None
     try:
         record = simulate_drop(sc, int(seed))
         wrist = tracker.track_frames(record.wrist_frames)
@@ -312,31 +327,33 @@ def process_seed(seed: int) -> dict:
         at_rest = record.rest_time_s is not None
         reasons = exclusion_reasons(wrist, ceiling, left_table=record.left_table, at_rest=at_rest,
                                     hit_robot=record.hit_robot, max_post_gap_frames=options.max_post_gap_frames)
+        pcm = quantise_audio(record.audio.samples)
         if not reasons:
             traj = build_trajectory(wrist, ceiling, mapping)
-            arrays = drop_arrays(record, wrist, ceiling, traj, options)
-            write_drop_file(out / DROPS_DIR / drop_filename(seed), arrays)
-            return {"seed": int(seed), "accepted": True, "reason": "", "seconds": time.perf_counter() - t0}
-        reason = primary_reason(reasons)
-        impacts = record.contacts.impacts()
-        end = record.end_position_m
-        info = {"seed": int(seed), "exclusion_reason": reason, "exclusion_reasons": list(reasons),
-                "left_table": bool(record.left_table), "hit_robot": bool(record.hit_robot), "at_rest": at_rest,
-                "rest_time_s": record.rest_time_s, "n_impacts": len(impacts),
-                "travel_after_first_impact_m": float(record.travel_after_first_impact_m),
-                "end_position_m": [float(v) for v in end],
-                "ends_outside_wrist_view": bool(record.ends_outside_wrist_view),
-                "wrist_frames_seen": int(np.isfinite(wrist).all(axis=1).sum()),
-                "ceiling_frames_seen": int(np.isfinite(ceiling).all(axis=1).sum()),
-                "n_frames": int(len(wrist))}
-        if record.audio is not None:
-            peaks = detect_bounce_peaks(record.audio.samples, record.audio.sample_rate, record.audio.start_time_s,
-                                        options.peak_picker)
-            info["bounce_duration_s"] = _finite_or_none(peaks.duration_s)
+            arrays = drop_arrays(record, wrist, ceiling, traj, options, pcm=pcm)
+        else:
+            reason = primary_reason(reasons)
+            impacts = record.contacts.impacts()
+            end = record.end_position_m
+            peaks = pcm_bounce_peaks(pcm, record.audio, options)
+            info = {"seed": int(seed), "exclusion_reason": reason, "exclusion_reasons": list(reasons),
+                    "left_table": bool(record.left_table), "hit_robot": bool(record.hit_robot), "at_rest": at_rest,
+                    "rest_time_s": record.rest_time_s, "n_impacts": len(impacts),
+                    "travel_after_first_impact_m": float(record.travel_after_first_impact_m),
+                    "end_position_m": [float(v) for v in end],
+                    "ends_outside_wrist_view": bool(record.ends_outside_wrist_view),
+                    "wrist_frames_seen": int(valid_frames(wrist).sum()),
+                    "ceiling_frames_seen": int(valid_frames(ceiling).sum()),
+                    "n_frames": int(len(wrist)),
+                    "bounce_duration_s": _finite_or_none(peaks.duration_s)}
     except Exception as exc:  # noqa: BLE001 - recorded, counted, and the run stops after too many
         reason = SIMULATION_ERROR
         info = {"seed": int(seed), "exclusion_reason": reason, "exclusion_reasons": [reason],
                 "error": f"{type(exc).__name__}: {exc}"}
+    # Writing is outside the catch: an I/O error must not become a permanent rejection.
+    if arrays is not None:
+        write_drop_file(out / DROPS_DIR / drop_filename(seed), arrays)
+        return {"seed": int(seed), "accepted": True, "reason": "", "seconds": time.perf_counter() - t0}
     atomic_write_json(out / REJECTED_DIR / rejected_filename(seed), info)
     return {"seed": int(seed), "accepted": False, "reason": reason, "error": info.get("error"),
             "seconds": time.perf_counter() - t0}
@@ -421,18 +438,31 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
         if diffs:
             raise GenerationConflict(f"{out}: holds another dataset ({'; '.join(diffs)}); choose a new --out folder "
                                      f"or rerun its own command: {manifest.get('command', '?')}")
-        if count < int(manifest["count"]):
-            raise GenerationConflict(f"{out}: was made for --count {manifest['count']}, not {count}; a smaller count "
+        old_count = int(manifest["count"])
+        if count < old_count:
+            raise GenerationConflict(f"{out}: was made for --count {old_count}, not {count}; a smaller count "
                                      f"would delete drops: use a new --out folder")
+        # A complete dataset with a missing (e.g. deleted corrupt) drop goes back to in_progress first, so that the
+        # code-fingerprint check below sees that drops will be written again.
+        n_on_disk = len(list_drop_seeds(out))
+        if manifest.get("state") == "complete" and count == old_count and n_on_disk != count:
+            log(f"{out}: complete, but holds {n_on_disk} drop files instead of {count}: rebuilding the missing ones")
+            manifest["state"] = "in_progress"
+            atomic_write_json(manifest_path, manifest)
         fp = code_fingerprint()
-        if manifest.get("code_fingerprint") != fp and (manifest.get("state") != "complete"
-                                                       or count != int(manifest["count"])):
+        if manifest.get("code_fingerprint") != fp and (manifest.get("state") != "complete" or count != old_count):
             log(f"warning: the simulation/perception code changed since this dataset was started (code fingerprint "
                 f"{manifest.get('code_fingerprint')} -> {fp}); drops written before and after may differ")
             manifest.setdefault("code_fingerprints_seen", []).append(fp)
             manifest["code_fingerprint"] = fp
             atomic_write_json(manifest_path, manifest)
-        if count != int(manifest["count"]):
+        if count != old_count:
+            if manifest.get("state") == "complete":
+                # Its split was published; the split for the new count differs, and _finish says by how much.
+                manifest["extended_from_count"] = old_count
+                log(f"WARNING: extending {out} from {old_count} to {count} accepted drops recomputes the 8:1:1 "
+                    f"split for {count} drops: some of the {old_count} earlier drops will change split (earlier "
+                    f"test and val drops may move into train); the number is reported when generation completes")
             manifest["count"] = int(count)
             manifest["state"] = "in_progress"
             manifest["command"] = _command_line(scenario_arg, count, base_seed, out)
@@ -440,7 +470,8 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
             (out / SPLIT_NAME).unlink(missing_ok=True)
             atomic_write_json(manifest_path, manifest)
         return manifest
-    others = [p.name for p in out.iterdir() if p.name not in (".lock", DROPS_DIR, REJECTED_DIR)]
+    others = [p.name for p in out.iterdir() if p.name not in (".lock", DROPS_DIR, REJECTED_DIR)
+              and not is_temp_name(p.name)]
     if others or list_drop_seeds(out) or list_rejected_seeds(out):
         what = ", ".join(sorted(others)[:5]) or "drop files without a manifest"
         raise GenerationConflict(f"{out}: not empty and not a dataset folder (holds {what}); choose a new --out folder")
@@ -566,14 +597,11 @@ def generate(scenario_arg, count: int, base_seed: int, out, workers: int | None 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out):
+        remove_temp_files(out)  # e.g. a killed first manifest write
         manifest = prepare_folder(out, scenario, count, base_seed, options, str(scenario_arg), log)
         for sub in (DROPS_DIR, REJECTED_DIR):
             (out / sub).mkdir(exist_ok=True)
             remove_temp_files(out / sub)
-        if manifest.get("state") == "complete" and len(list_drop_seeds(out)) != count:
-            log(f"{out}: complete, but {count - len(list_drop_seeds(out))} drop file(s) are missing: rebuilding them")
-            manifest["state"] = "in_progress"
-            atomic_write_json(out / MANIFEST_NAME, manifest)
         if manifest.get("state") == "complete":
             log(f"{out}: already complete ({count} accepted drops)")
             summ = manifest.get("summary", {})
@@ -651,64 +679,24 @@ def _run(out, manifest, scenario, count, base_seed, workers, options, progress, 
         return sum(1 for s, a in done.items() if a and s < next_seed) >= count
 
     ctx = WorkerContext(scenario, manifest["calibration"]["mapping"], str(out), options)
-    stopper = _StopOnSigint()
     try:
-        stopper.__enter__()
-        if in_process:
-            _init_worker(ctx, ignore_sigint=False)
-            for seed in next_seeds():
-                if state["last"] is not None:
-                    break
-                if stopper.requested or (stop_after is not None and processed >= stop_after):
-                    break
-                if errors >= max_errors:
-                    break
-                record(process_seed(seed))
-        else:
-            import multiprocessing as mp
-
-            # One thread per worker process for the numeric libraries: the workers already use the cores, and the
-            # results must not depend on the thread count. Spawned children read these at import; ProcessPoolExecutor
-            # starts them on demand, so the variables stay set until the pool is shut down.
-            saved_env = {k: os.environ.get(k) for k in _THREAD_VARS}
-            for k in _THREAD_VARS:
-                os.environ[k] = "1"
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                       initializer=_init_worker, initargs=(ctx,))
-            inflight: dict = {}
-            gen = next_seeds()
-            next_seed = state["frontier"]
-            submitted = 0
-            try:
-                while state["last"] is None and not stopper.requested:
-                    while (len(inflight) < 2 * workers and not enough_submitted(next_seed) and errors < max_errors
-                           and (stop_after is None or submitted < stop_after)):
-                        seed = next(gen)
-                        next_seed = seed + 1
-                        inflight[pool.submit(process_seed, seed)] = seed
-                        submitted += 1
-                    if not inflight:
+        with _StopOnSigint() as stopper:
+            if in_process:
+                _init_worker(ctx, ignore_sigint=False)
+                for seed in next_seeds():
+                    if state["last"] is not None:
                         break
-                    finished, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        inflight.pop(fut)
-                        try:
-                            res = fut.result()
-                        except BrokenProcessPool as exc:
-                            raise DatasetError(f"a worker process died ({exc}); the files written so far are "
-                                               f"complete: rerun the command to resume") from None
-                        record(res)
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
-                for k, v in saved_env.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
+                    if stopper.requested or (stop_after is not None and processed >= stop_after):
+                        break
+                    if errors >= max_errors:
+                        break
+                    record(process_seed(seed))
+            else:
+                _run_pool(ctx, workers, state, stopper, next_seeds(), enough_submitted, record, lambda: errors,
+                          max_errors, stop_after)
     except KeyboardInterrupt:
         pass  # a second Ctrl-C: files on disk are complete; report below
     finally:
-        stopper.__exit__()
         bar.close()
     if errors >= max_errors and state["last"] is None:
         raise DatasetError(f"{out}: stopped after {errors} seeds failed in the simulation (see the `error` field of "
@@ -725,6 +713,52 @@ def _run(out, manifest, scenario, count, base_seed, workers, options, progress, 
     return GenerationResult(out, True, count, att, excl, processed, time.perf_counter() - t_start, seed_time[0])
 
 
+def _run_pool(ctx, workers, state, stopper, seeds, enough_submitted, record, n_errors, max_errors, stop_after) -> None:
+    """Process seeds from the iterator `seeds` in `workers` spawned processes until the count-th accepted seed is
+    known, Ctrl-C, too many errors or `stop_after` submissions; `record` takes each result."""
+    import multiprocessing as mp
+
+    # One thread per worker process for the numeric libraries: the workers already use the cores, and the results
+    # must not depend on the thread count. Spawned children read these at import; ProcessPoolExecutor starts them on
+    # demand, so the variables stay set until the pool is shut down.
+    saved_env = {k: os.environ.get(k) for k in _THREAD_VARS}
+    for k in _THREAD_VARS:
+        os.environ[k] = "1"
+    inflight: dict = {}
+    next_seed = state["frontier"]
+    submitted = 0
+    try:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                   initargs=(ctx,))
+        try:
+            while state["last"] is None and not stopper.requested:
+                while (len(inflight) < 2 * workers and not enough_submitted(next_seed) and n_errors() < max_errors
+                       and (stop_after is None or submitted < stop_after)):
+                    seed = next(seeds)
+                    next_seed = seed + 1
+                    inflight[pool.submit(process_seed, seed)] = seed
+                    submitted += 1
+                if not inflight:
+                    break
+                finished, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    inflight.pop(fut)
+                    record(fut.result())
+        except BrokenProcessPool as exc:  # from submit() or result(): a worker was killed
+            raise DatasetError(f"a worker process died ({exc}); the files written so far are complete: rerun the "
+                               f"command to resume") from None
+        finally:
+            # Seeds not yet handed to a worker are cancelled; the few already handed over (about one per worker)
+            # finish and are written.
+            pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _read_reason(out: Path, seed: int) -> str:
     p = out / REJECTED_DIR / rejected_filename(seed)
     try:
@@ -733,6 +767,28 @@ def _read_reason(out: Path, seed: int) -> str:
         # A record is written atomically, so this is outside damage: forget it and redo the seed.
         p.unlink(missing_ok=True)
         return "unknown"
+
+
+def split_changes(new_split: dict, seeds: list[int], base_seed: int, old_count: int) -> dict[tuple[str, str], int]:
+    """(old split, new split) -> number of the first `old_count` seeds that moved between them when a dataset of
+    `old_count` drops was extended to the accepted `seeds` (its old split was make_split(seeds[:old_count]))."""
+    old_split = make_split(sorted(seeds)[:old_count], base_seed)
+    new_of = {s: name for name, ss in new_split.items() for s in ss}
+    moves: dict[tuple[str, str], int] = {}
+    for name, ss in old_split.items():
+        for s in ss:
+            if new_of[s] != name:
+                moves[(name, new_of[s])] = moves.get((name, new_of[s]), 0) + 1
+    return moves
+
+
+def _warn_split_change(split, seeds, base_seed, old_count, count, log) -> None:
+    moves = split_changes(split, seeds, base_seed, old_count)
+    n = sum(moves.values())
+    detail = ", ".join(f"{a} -> {b} {k}" for (a, b), k in sorted(moves.items()))
+    log(f"WARNING: the split changed with the extension from {old_count} to {count} drops: {n} of the {old_count} "
+        f"earlier drops changed split" + (f" ({detail})" if detail else "") + "; results on the earlier test/val "
+        f"split are not comparable with the new one")
 
 
 def _finish(out: Path, manifest: dict, count: int, base_seed: int, last_seed: int, attempted: int, exclusions: dict,
@@ -766,8 +822,10 @@ def _finish(out: Path, manifest: dict, count: int, base_seed: int, last_seed: in
             complete_train.append(data["complete_px"])
     if bad:
         raise DatasetError(f"{len(bad)} drop file(s) failed their check: {bad[0]}" + (" ..." if len(bad) > 1 else ""))
-    normalizer = TrackNormalizer.fit(make_relative(np.stack(complete_train))) if complete_train else \
-        TrackNormalizer.paper(manifest["cameras"]["wrist"]["width"])
+    # make_split leaves at least one seed in train for any count >= 1.
+    normalizer = TrackNormalizer.fit(make_relative(np.stack(complete_train)))
+    if "extended_from_count" in manifest:
+        _warn_split_change(split, seeds, base_seed, int(manifest.pop("extended_from_count")), count, log)
     atomic_write_json(out / SPLIT_NAME, split)
     manifest["state"] = "complete"
     manifest["completed_utc"] = _utc_now()

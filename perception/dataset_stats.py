@@ -166,7 +166,12 @@ def plot_figure4(dataset, path: Path, rows: dict | None = None) -> Path:
 
 def run_stats(folder, plot: Path | None = None, json_out: Path | None = None, log=print) -> dict:
     """Open a dataset (a folder or an opened `DropDataset`), print its summary, optionally draw Fig. 4 and write the
-    summary as JSON."""
+    summary as JSON (missing parent folders of `plot` and `json_out` are created).
+
+    Raises:
+        DatasetError: the dataset cannot be opened or a drop file fails its check. OSError: an output cannot be
+            written.
+    """
     ds = folder if hasattr(folder, "manifest") else open_dataset(folder)
     rows = collect(ds)
     summary = summarize(ds, rows)
@@ -175,7 +180,9 @@ def run_stats(folder, plot: Path | None = None, json_out: Path | None = None, lo
         p = plot_figure4(ds, plot, rows)
         log(f"wrote {p}")
     if json_out is not None:
-        Path(json_out).write_text(json.dumps(summary, indent=2) + "\n")
+        json_out = Path(json_out)
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(summary, indent=2) + "\n")
         log(f"wrote {json_out}")
     return summary
 

@@ -13,9 +13,12 @@ dataset manifest (so val/test use the train statistics); `normalizer="paper"` us
 the wrist frame width; a `TrackNormalizer` may also be given. `item["origin_px"]` (the absolute first point) and
 `ds.normalizer` invert the transform: `from_relative(normalizer.inverse_transform(pred), origin_px)`.
 
-Feature cache: `<dataset>/features/<config_hash>/drop_<seed>.npy` (`cache_dtype`, float16 by default) with the config
-in `config.json` next to it; a feature file is computed once, written atomically, and read on every later access (a
-damaged cache file is recomputed). `cache_dir` puts the cache elsewhere (e.g. when the dataset is read-only).
+Feature cache: `<dataset>/features/<config_hash>/drop_<seed>.<checksum>.npy` (`cache_dtype`, float16 by default; the
+checksum part is the first 16 hex digits of the drop file's `checksum`) with the config in `config.json` next to it; a
+feature file is computed once, written atomically, and read on every later access (a damaged cache file is recomputed).
+Because the name carries the drop's checksum, a rebuilt drop, or another dataset sharing a `cache_dir`, never gets the
+features of different audio; files of replaced drops are left behind (delete the features folder to reclaim them).
+`cache_dir` puts the cache elsewhere (e.g. when the dataset is read-only).
 """
 from __future__ import annotations
 
@@ -27,8 +30,8 @@ import torch
 from torch.utils.data import Dataset
 
 from perception.audio_features import AudioFeatureConfig, audio_features, config_hash
-from perception.dataset_format import FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes, atomic_write_json, \
-    open_dataset
+from perception.dataset_format import (CHECKSUM_KEY, FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes,
+                                       atomic_write_json, drop_filename, open_dataset, read_drop_file)
 from perception.trajectory import TrackNormalizer, make_relative
 
 
@@ -88,14 +91,33 @@ class DropTorchDataset(Dataset):
         f = self.features
         return (f.n_frames, f.n_bins, f.n_channels) if f.n_frames is not None else None
 
-    def feature_file(self, seed: int) -> Path:
-        return self.cache_path / f"drop_{int(seed):06d}.npy"
+    def stored_checksum(self, seed: int) -> str:
+        """The `checksum` entry of drop `seed`'s file, read alone (the rest of the file is checked when it is loaded).
+
+        Raises:
+            DatasetError: the file is missing or unreadable.
+        """
+        path = self.drops.drop_path(seed)
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                value = npz[CHECKSUM_KEY]
+            if value.dtype.kind == "U" and value.shape == ():
+                return str(value)
+        except Exception:  # noqa: BLE001 - any damage: let the full check name it
+            pass
+        return str(read_drop_file(path)[CHECKSUM_KEY])
+
+    def feature_file(self, seed: int, checksum: str | None = None) -> Path:
+        """The cache file of the features of drop `seed` whose drop file has `checksum` (default: its stored one)."""
+        if checksum is None:
+            checksum = self.stored_checksum(seed)
+        return self.cache_path / f"{Path(drop_filename(seed)).stem}.{checksum[:16]}.npy"
 
     def _features(self, drop) -> np.ndarray:
         if not self.cache:
             self.cache_misses += 1
             return audio_features(drop.audio, self.features)
-        path = self.feature_file(drop.seed)
+        path = self.feature_file(drop.seed, drop.checksum)
         if path.exists():
             try:
                 arr = np.load(path, allow_pickle=False)

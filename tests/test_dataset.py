@@ -6,7 +6,9 @@ against it.
 """
 from __future__ import annotations
 
+import errno
 import json
+import re
 import shutil
 import signal
 import subprocess
@@ -17,9 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perception.dataset import (FORMAT_VERSION, DatasetError, GenerationInterrupted, array_checksum, generate,
-                                make_split, open_dataset, read_drop_file)
-from perception.dataset_format import DROP_KEYS, drop_filename
+import perception.dataset as dataset_cli
+import perception.dataset_format as dataset_format
+import perception.dataset_generate as dataset_generate
+from perception.dataset import (FORMAT_VERSION, DatasetError, GenerationConflict, GenerationInterrupted,
+                                array_checksum, generate, make_split, open_dataset, read_drop_file)
+from perception.dataset_format import DROP_KEYS, drop_filename, write_drop_file
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNT = 6
@@ -90,15 +95,27 @@ def test_stop_and_resume_with_other_worker_count_equals_uninterrupted(small, tmp
     # A rerun of a complete dataset does nothing.
     res2 = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=_quiet)
     assert res2.complete and res2.processed_now == 0
-    # A deleted (e.g. corrupt) drop is rebuilt, identically, by rerunning the command.
+    # A deleted (e.g. corrupt) drop is rebuilt, identically, by rerunning the command; a rebuild with changed code
+    # (here: a manifest made by other code) is warned about and recorded.
     (out / "drops" / drop_filename(open_dataset(out).seeds[2])).unlink()
-    res3 = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=_quiet)
+    m = json.loads((out / "dataset.json").read_text())
+    current = m["code_fingerprint"]
+    m["code_fingerprint"] = "0123456789abcdef"
+    (out / "dataset.json").write_text(json.dumps(m))
+    logs = []
+    res3 = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=logs.append)
     assert res3.complete and res3.processed_now == 1
+    assert any("code changed" in line and "0123456789abcdef" in line for line in logs), logs
+    m = json.loads((out / "dataset.json").read_text())
+    assert m["code_fingerprint"] == current and m["code_fingerprints_seen"] == [current]
     assert _fingerprint(out) == _fingerprint(small)
 
 
 def test_ctrl_c_exits_cleanly_and_resume_equals_uninterrupted(small, tmp_path):
     out = tmp_path / "S"
+    out.mkdir()
+    # What a process killed during its first manifest write leaves: the folder is still taken as empty.
+    (out / ".dataset.json.k1ll3d.tmp").write_text('{"format": "dropfi')
     args = [sys.executable, "-m", "perception.dataset", "generate", "--scenario", SCENARIO, "--count", str(COUNT),
             "--seed", "0", "--out", str(out), "--workers", "1", "--quiet"]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -122,6 +139,104 @@ def test_ctrl_c_exits_cleanly_and_resume_equals_uninterrupted(small, tmp_path):
     res = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=_quiet)
     assert res.complete
     assert _fingerprint(out) == _fingerprint(small)
+
+
+def _checksums(folder: Path) -> dict[int, str]:
+    ds = open_dataset(folder, allow_incomplete=True)
+    return {s: ds.load(s).checksum for s in ds.seeds}
+
+
+def test_extending_the_count_keeps_the_drops_and_warns_how_many_changed_split(small, tmp_path):
+    folder = _copy(small, tmp_path)
+    before = _checksums(folder)
+    logs = []
+    # in_process: no worker start-up (the audio of the new drops may differ from a worker's in the last bit, which
+    # does not matter here).
+    res = generate(SCENARIO, COUNT + 2, 0, folder, progress=False, log=logs.append, in_process=True)
+    assert res.complete and res.accepted == COUNT + 2
+    ds = open_dataset(folder)
+    after = _checksums(folder)
+    assert {s: after[s] for s in before} == before  # the earlier drops are kept as they were
+    assert len(ds) == COUNT + 2 and ds.seeds[:COUNT] == sorted(before)
+    split = json.loads((folder / "split.json").read_text())
+    assert split == make_split(ds.seeds, 0)  # the split of a dataset depends only on its count (and base seed)
+    moved = dataset_generate.split_changes(split, ds.seeds, 0, COUNT)
+    old = make_split(ds.seeds[:COUNT], 0)
+    assert sum(moved.values()) == sum(1 for k in old for s in old[k] if s not in split[k])
+    assert any(line.startswith("WARNING: extending") and f"from {COUNT} to {COUNT + 2}" in line for line in logs)
+    warned = [line for line in logs if line.startswith("WARNING: the split changed")]
+    assert len(warned) == 1 and f"{sum(moved.values())} of the {COUNT} earlier drops changed split" in warned[0]
+    assert "extended_from_count" not in ds.manifest and ds.manifest["count"] == COUNT + 2
+
+
+def test_a_smaller_count_is_refused_and_nothing_changes(small, tmp_path):
+    folder = _copy(small, tmp_path)
+    before = _fingerprint(folder)
+    with pytest.raises(GenerationConflict, match="smaller count"):
+        generate(SCENARIO, COUNT - 1, 0, folder, workers=1, progress=False, log=_quiet)
+    assert _fingerprint(folder) == before
+    r = _cli("generate", "--scenario", SCENARIO, "--count", str(COUNT - 1), "--out", str(folder))
+    assert r.returncode == 2 and len(_stderr_lines(r)) == 1 and "smaller count" in r.stderr
+
+
+class _BrokenPool:
+    """Stands in for ProcessPoolExecutor: the pool is broken (a worker was killed) when `submit` is called, or its
+    futures fail with BrokenProcessPool."""
+
+    def __init__(self, at_submit: bool):
+        self.at_submit = at_submit
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self.at_submit:
+            raise BrokenProcessPool("A child process terminated abruptly, the process pool is not usable anymore")
+        fut = Future()
+        fut.set_exception(BrokenProcessPool("A process in the process pool was terminated abruptly"))
+        return fut
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
+
+
+@pytest.mark.parametrize("at_submit", [True, False], ids=["at_submit", "at_result"])
+def test_a_killed_worker_is_a_dataset_error(small, tmp_path, monkeypatch, at_submit):
+    folder = _copy(small, tmp_path)
+    monkeypatch.setattr(dataset_generate, "ProcessPoolExecutor", lambda **kwargs: _BrokenPool(at_submit))
+    with pytest.raises(DatasetError, match="a worker process died.*rerun the command to resume"):
+        generate(SCENARIO, COUNT + 1, 0, folder, workers=1, progress=False, log=_quiet)
+
+
+def test_a_write_error_propagates_and_leaves_no_rejection_record(small, tmp_path, monkeypatch):
+    folder = _copy(small, tmp_path)
+    drops_before = sorted(p.name for p in (folder / "drops").iterdir())
+    real_write = dataset_format.atomic_write_bytes
+
+    def disk_full(path, writer):
+        if Path(path).parent.name == "drops":
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real_write(path, writer)
+
+    monkeypatch.setattr(dataset_format, "atomic_write_bytes", disk_full)
+    with pytest.raises(OSError, match="No space left"):
+        generate(SCENARIO, COUNT + 1, 0, folder, progress=False, log=_quiet, in_process=True)
+    # The seed whose drop could not be written has no file at all (no simulation_error record), so a rerun retries it.
+    assert sorted(p.name for p in (folder / "drops").iterdir()) == drops_before
+    assert all(r["exclusion_reason"] != "simulation_error" for r in open_dataset(folder, allow_incomplete=True)
+               .rejected())
+    monkeypatch.setattr(dataset_format, "atomic_write_bytes", real_write)
+    res = generate(SCENARIO, COUNT + 1, 0, folder, progress=False, log=_quiet, in_process=True)
+    assert res.complete and res.accepted == COUNT + 1 and res.processed_now == 1
+
+
+def test_every_exclusion_reason_has_a_priority():
+    from perception.trajectory import EXCLUSION_REASONS
+
+    assert set(EXCLUSION_REASONS) <= set(dataset_generate.REASON_PRIORITY)
+    assert dataset_generate.primary_reason(("lost_by_ceiling_camera", "left_table")) == "left_table"
+    with pytest.raises(ValueError, match="REASON_PRIORITY"):
+        dataset_generate.primary_reason(("made_up",))
 
 
 # --- format and loader --------------------------------------------------------------------------------------------
@@ -220,13 +335,94 @@ def test_corrupt_truncated_and_foreign_drop_files_are_named(small, tmp_path):
     assert r.returncode == 1 and p0.name in r.stderr
 
 
-def test_checksum_definition_is_reproducible(small):
+def _arrays(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of a good drop file, checksum left out (to be changed and written again)."""
+    return {k: v for k, v in read_drop_file(path).items() if k != "checksum"}
+
+
+def _flip_reads(src: Path, dst: Path, offsets, original_checksum: str) -> int:
+    """Read `src` with one byte flipped at each offset (written to `dst`); every read must fail with a DatasetError
+    naming the file or return the original data (a flip in a zip field nothing checks, e.g. a time stamp). Returns
+    how many failed."""
+    raw = src.read_bytes()
+    failed = 0
+    for i in offsets:
+        bad = bytearray(raw)
+        bad[i] ^= 0xFF
+        dst.write_bytes(bytes(bad))
+        try:
+            data = read_drop_file(dst)
+        except DatasetError as exc:
+            assert dst.name in str(exc), (i, str(exc))
+            failed += 1
+        else:
+            assert str(data["checksum"]) == original_checksum, i
+    return failed
+
+
+def test_byte_flips_anywhere_give_a_dataset_error_naming_the_file(small, tmp_path):
+    real = small / "drops" / drop_filename(open_dataset(small).seeds[0])
+    checksum = str(read_drop_file(real)["checksum"])
+    # A real drop with its audio cut to 200 samples: the same zip layout (33 members, headers, central directory) in
+    # 15 kB, so that many offsets can be tried. Every byte of its start (local header, .npy header), a stride through
+    # the middle, and every byte of the central directory at the end.
+    arrays = _arrays(real)
+    arrays["audio"] = arrays["audio"][:, :200]
+    short = tmp_path / "short" / drop_filename(0)
+    short.parent.mkdir()
+    write_drop_file(short, arrays)
+    short_checksum = str(read_drop_file(short)["checksum"])
+    n = short.stat().st_size
+    offsets = sorted(set(range(0, 160)) | set(range(160, n - 2600, 37)) | set(range(n - 2600, n, 2)))
+    # Most flips must be caught; the rest hit zip fields nothing reads (local-header copies, time stamps) and must
+    # give back the original data.
+    assert _flip_reads(short, tmp_path / drop_filename(1), offsets, short_checksum) > 0.5 * len(offsets)
+    # The real file at its start, a stride through the deflated audio, and its end.
+    n = real.stat().st_size
+    offsets = sorted(set(range(0, 40, 3)) | set(range(n // 7, n, n // 7)) | set(range(n - 1500, n, 97)))
+    assert _flip_reads(real, tmp_path / drop_filename(2), offsets, checksum) > 0.5 * len(offsets)
+
+
+def test_fields_need_their_exact_dtype_and_shape(small, tmp_path):
+    src = small / "drops" / drop_filename(open_dataset(small).seeds[0])
+    good = _arrays(src)
+    T = len(good["frame_times_s"])
+    changes = {"audio": good["audio"].astype(np.int32), "observed_px": good["observed_px"][1:],
+               "post_px": good["post_px"].astype(np.float32), "complete_px": good["complete_px"][:, :1],
+               "end_xy_m": good["end_position_m"], "seed": np.int32(good["seed"]),
+               "wrist_track_px": good["wrist_track_px"][:T - 1]}
+    changes["audio_channels_last"] = good["audio"].T.copy()
+    for key, value in changes.items():
+        field = "audio" if key == "audio_channels_last" else key
+        arrays = dict(good, **{field: value})
+        with pytest.raises(DatasetError, match=repr(field)):
+            write_drop_file(tmp_path / drop_filename(9), arrays)
+        # The same arrays written by another program, with a correct checksum: the reader refuses them too.
+        path = tmp_path / drop_filename(8)
+        np.savez_compressed(path, checksum=np.asarray(array_checksum(arrays)), **arrays)
+        with pytest.raises(DatasetError, match=repr(field)) as exc:
+            read_drop_file(path)
+        assert path.name in str(exc.value)
+
+
+def test_checksum_definition_in_the_format_doc_reproduces_a_real_file(small, tmp_path):
+    doc = (ROOT / "docs" / "dataset_format.md").read_text()
+    section = doc[doc.index("### Checksum"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    # The doc's standalone snippet, run as written against a real drop file (only the file name is swapped).
     path = small / "drops" / drop_filename(open_dataset(small).seeds[0])
-    with np.load(path) as npz:
-        data = {k: npz[k] for k in npz.files}
+    name = re.search(r'np\.load\("([^"]+)"\)', code).group(1)
+    namespace: dict = {}
+    exec(code.replace(f'"{name}"', repr(str(path))), namespace)
+    data = namespace["data"]
     assert set(data) == set(DROP_KEYS) | {"checksum"}
-    assert str(data["checksum"]) == array_checksum(data)
+    assert namespace["checksum"](data) == array_checksum(data) == str(data["checksum"])
     assert data["audio"].dtype == np.int16 and data["audio"].shape[0] == 7
+    # ... and it does catch a changed array.
+    tampered = tmp_path / drop_filename(0)
+    np.savez_compressed(tampered, **dict(data, end_xy_m=data["end_xy_m"] + 0.01))
+    with pytest.raises(AssertionError):
+        exec(code.replace(f'"{name}"', repr(str(tampered))), {})
 
 
 def test_open_dataset_errors(small, tmp_path):
@@ -246,6 +442,33 @@ def test_open_dataset_errors(small, tmp_path):
     seed = open_dataset(folder).seeds[2]
     (folder / "drops" / drop_filename(seed)).unlink()
     with pytest.raises(DatasetError, match=drop_filename(seed)):
+        open_dataset(folder)
+
+
+@pytest.mark.parametrize("key", ["count", "base_seed", "calibration", "calibration.mapping.H_wrist_from_ceiling",
+                                 "cameras.wrist.K", "cameras.ceiling", "cameras.ceiling.T_world_cam", "normalizer"])
+def test_a_manifest_without_a_required_key_is_a_dataset_error_naming_it(small, tmp_path, key):
+    folder = tmp_path / "m"
+    folder.mkdir()
+    m = json.loads((small / "dataset.json").read_text())
+    node = m
+    *parents, last = key.split(".")
+    for part in parents:
+        node = node[part]
+    del node[last]
+    (folder / "dataset.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match=re.escape(repr(key))) as exc:
+        open_dataset(folder)
+    assert "dataset.json" in str(exc.value)
+
+
+def test_a_manifest_key_of_the_wrong_type_is_a_dataset_error(small, tmp_path):
+    folder = tmp_path / "m"
+    folder.mkdir()
+    m = json.loads((small / "dataset.json").read_text())
+    m["count"] = "6"
+    (folder / "dataset.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="'count'.*integer"):
         open_dataset(folder)
 
 
@@ -276,8 +499,38 @@ def test_cli_refuses_a_folder_of_another_dataset(small, tmp_path):
         lines = _stderr_lines(r)
         assert len(lines) == 1 and lines[0].startswith("error:") and "another dataset" in lines[0]
     assert sorted(p.name for p in (folder / "drops").iterdir()) == before
+
+
+def test_cli_stats_of_a_missing_folder_is_one_line_exit_2(tmp_path):
     r = _cli("stats", str(tmp_path / "missing"))
     assert r.returncode == 2 and len(_stderr_lines(r)) == 1
+
+
+def test_cli_stats_creates_output_folders_and_reports_unwritable_paths(small, tmp_path, capsys):
+    out = tmp_path / "a" / "b" / "summary.json"
+    assert dataset_cli.main(["stats", str(small), "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["accepted"] == COUNT
+    (tmp_path / "file").write_text("")
+    capsys.readouterr()
+    assert dataset_cli.main(["stats", str(small), "--json", str(tmp_path / "file" / "x.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: I/O error") and "file" in err[0]
+
+
+@pytest.mark.parametrize("exc, code, words", [
+    (KeyboardInterrupt(), 130, "interrupted; the files written so far are complete"),
+    (OSError(errno.ENOSPC, "No space left on device", "/data/S/drops/.drop_000007.npz.x.tmp"), 2,
+     "No space left on device: /data/S/drops/.drop_000007.npz.x.tmp"),
+    (DatasetError("a worker process died (...)"), 1, "a worker process died")])
+def test_cli_generate_errors_are_one_line_with_their_exit_code(tmp_path, monkeypatch, capsys, exc, code, words):
+    def fail(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(dataset_cli, "generate", fail)
+    assert dataset_cli.main(["generate", "--scenario", SCENARIO, "--count", "3", "--out", str(tmp_path / "x")]) == code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
+    assert "before any drop" not in err[0]
 
 
 # --- stats --------------------------------------------------------------------------------------------------------
@@ -347,3 +600,32 @@ def test_torch_dataset_paper_features_default(small, tmp_path):
     item = td[0]
     assert tuple(item["audio"].shape) == (559, 257, 14)
     assert td.feature_file(item["seed"]).stat().st_size < 5_000_000
+
+
+def test_feature_cache_is_keyed_by_the_drop_files_checksum(small, tmp_path):
+    from perception.audio_features import AudioFeatureConfig, audio_features
+    from perception.torch_dataset import DropTorchDataset
+
+    folder = _copy(small, tmp_path)
+    cache = tmp_path / "shared_cache"
+    cfg = AudioFeatureConfig.cheap()
+    td = DropTorchDataset(folder, split=None, features=cfg, cache_dir=cache)
+    seed = td.seeds[0]
+    first = td[0]["audio"].numpy()
+    old_file = td.feature_file(seed)
+    assert old_file.is_file() and old_file.name.startswith(Path(drop_filename(seed)).stem + ".")
+    # The drop is rebuilt with other audio (new checksum): its cached features must not be served.
+    path = folder / "drops" / drop_filename(seed)
+    arrays = _arrays(path)
+    arrays["audio"] = (arrays["audio"] // 2).astype(np.int16)
+    write_drop_file(path, arrays)
+    td2 = DropTorchDataset(folder, split=None, features=cfg, cache_dir=cache)
+    second = td2[0]["audio"].numpy()
+    assert td2.cache_misses == 1 and td2.cache_hits == 0
+    assert td2.feature_file(seed) != old_file and old_file.is_file()
+    assert not np.array_equal(first, second)
+    expected = audio_features(open_dataset(folder).load(seed).audio, cfg).astype(np.float16).astype(np.float32)
+    assert np.array_equal(second, expected)
+    # The original dataset, sharing the cache folder, still gets its own features.
+    td3 = DropTorchDataset(small, split=None, features=cfg, cache_dir=cache)
+    assert np.array_equal(td3[td3.seeds.index(seed)]["audio"].numpy(), first) and td3.cache_hits == 1
