@@ -260,7 +260,7 @@ def drop_arrays(record, wrist_track: np.ndarray, ceiling_track: np.ndarray, traj
     clip = record.audio
     pcm = quantise_audio(clip.samples) if pcm is None else pcm
     peaks = pcm_bounce_peaks(pcm, clip, options)
-    impacts = record.contacts.impacts()
+    impacts = record.impacts
     first = impacts[0] if impacts else None
     idx = _decimated_indices(len(record.t_s), record.scenario.physics.time_step_s, options.true_trajectory_rate_hz)
     end = np.asarray(record.end_position_m, dtype=float)
@@ -333,7 +333,7 @@ def process_seed(seed: int) -> dict:
             arrays = drop_arrays(record, wrist, ceiling, traj, options, pcm=pcm)
         else:
             reason = primary_reason(reasons)
-            impacts = record.contacts.impacts()
+            impacts = record.impacts
             end = record.end_position_m
             peaks = pcm_bounce_peaks(pcm, record.audio, options)
             info = {"seed": int(seed), "exclusion_reason": reason, "exclusion_reasons": list(reasons),
