@@ -1,0 +1,79 @@
+"""Typed errors of the recovery stack. Every message names the bad value and the valid range or choices.
+
+Tree::
+
+    RecoveryError
+    ├── DriverError            the driver could not do what it was asked (not connected, bad shape, lost contact)
+    ├── EnvelopeViolation      a command left the safety envelope; nothing was sent (`kind` says which check)
+    ├── IKFailed               no joint configuration reaches the pose (`reason`)
+    ├── TargetUnreachable      the predicted spot is not a place the arm may go (`reason`)
+    ├── ObjectNotFound         the object is not in the wrist image after the bounded search
+    └── GraspFailed            the fingers closed on nothing, or the object slipped out
+"""
+from __future__ import annotations
+
+
+class RecoveryError(Exception):
+    """Base class of every error raised by the recovery stack."""
+
+
+class DriverError(RecoveryError):
+    """The arm driver could not carry out a request (not connected, malformed command, hardware fault)."""
+
+
+class EnvelopeViolation(RecoveryError):
+    """A command lies outside the safety envelope; it was not sent.
+
+    Attributes:
+        kind: which check failed, one of `ENVELOPE_KINDS`.
+    """
+
+    def __init__(self, kind: str, message: str):
+        if kind not in ENVELOPE_KINDS:
+            raise ValueError(f"EnvelopeViolation kind {kind!r} is not valid; valid kinds are {', '.join(ENVELOPE_KINDS)}")
+        super().__init__(f"[{kind}] {message}")
+        self.kind = kind
+
+
+ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table")
+
+
+class IKFailed(RecoveryError):
+    """Inverse kinematics found no configuration for the requested pose.
+
+    Attributes:
+        reason: one of `IK_REASONS`.
+    """
+
+    def __init__(self, reason: str, message: str):
+        if reason not in IK_REASONS:
+            raise ValueError(f"IKFailed reason {reason!r} is not valid; valid reasons are {', '.join(IK_REASONS)}")
+        super().__init__(f"[{reason}] {message}")
+        self.reason = reason
+
+
+IK_REASONS = ("out_of_reach", "joint_limits", "did_not_converge", "invalid_target")
+
+
+class TargetUnreachable(RecoveryError):
+    """The target is not a place the arm may go (off the table, in the base keep-out, beyond reach, no IK).
+
+    Attributes:
+        reason: a short machine-readable word (e.g. "off_table", "base_keep_out", "out_of_reach", "no_ik").
+    """
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(f"[{reason}] {message}")
+        self.reason = reason
+
+
+class ObjectNotFound(RecoveryError):
+    """The object was not seen in the wrist image, even after the bounded search."""
+
+
+class GraspFailed(RecoveryError):
+    """The grasp did not hold the object (fingers closed fully, or the object was not lifted)."""
+
+
+__all__ = ["RecoveryError", "DriverError", "EnvelopeViolation", "ENVELOPE_KINDS", "IKFailed", "IK_REASONS",
+           "TargetUnreachable", "ObjectNotFound", "GraspFailed"]
