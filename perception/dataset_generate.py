@@ -360,8 +360,15 @@ def process_seed(seed: int) -> dict:
 
 
 # --- the run --------------------------------------------------------------------------------------------------------
+# Scenario sections that do not shape a drop: a dataset stays the same dataset when they change.
+NON_DROP_SECTIONS = ("recovery",)
+
+
 def _identity(manifest: dict) -> dict:
-    return {"format_version": manifest.get("format_version"), "scenario": manifest.get("scenario"),
+    scenario = manifest.get("scenario")
+    if isinstance(scenario, dict):
+        scenario = {k: v for k, v in scenario.items() if k not in NON_DROP_SECTIONS}
+    return {"format_version": manifest.get("format_version"), "scenario": scenario,
             "base_seed": manifest.get("base_seed"), "generation": manifest.get("generation")}
 
 

@@ -134,6 +134,18 @@ class CeilingCameraConfig:
 
 
 @dataclass(frozen=True)
+class RecoveryConfig:
+    """How the robot looks for and picks up the dropped object (read by perception's metrics and by recovery/).
+
+    Attributes:
+        view_height_m: height of the wrist camera above the table top when it looks straight down over the predicted
+            end point (m). Task success (the object inside the wrist image at that pose) is measured there.
+    """
+
+    view_height_m: float = bounded(0.30, 0.10, 1.0)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio."""
 
@@ -149,6 +161,7 @@ class Scenario:
     markers: MarkerConfig = MarkerConfig()
     microphones: MicArrayConfig = MicArrayConfig()
     audio: AudioConfig = AudioConfig()
+    recovery: RecoveryConfig = RecoveryConfig()
 
     def validate(self) -> None:
         if self.robot not in available_descriptions() and not Path(self.robot).is_file():
