@@ -1,0 +1,1 @@
+"""Shipped model checkpoints (`*.pt`), trained on Dataset S by the commands in docs/results.md."""
