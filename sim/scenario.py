@@ -137,12 +137,50 @@ class CeilingCameraConfig:
 class RecoveryConfig:
     """How the robot looks for and picks up the dropped object (read by perception's metrics and by recovery/).
 
+    None of these keys shapes a drop (the section is not part of a dataset's identity). Lengths in m, angles in rad
+    unless the name says otherwise, image distances in px of the scenario's wrist-camera resolution.
+
     Attributes:
         view_height_m: height of the wrist camera above the table top when it looks straight down over the predicted
             end point (m). Task success (the object inside the wrist image at that pose) is measured there.
+        search_height_m: the first search look when the object is not in view at the first look: the camera rises
+            to this height over the predicted spot (a wider view; skipped when it is not above view_height_m or
+            not reachable there).
+        search_ring_radius_m: radius of the search pattern around the predicted spot, at view_height_m (the view
+            covers about 0.29 x 0.22 m at 0.30 m, so 0.15 m rings overlap the first look and each other).
+        search_ring_points: looks on that ring (evenly spaced, starting towards the base; unreachable or off-table
+            points are skipped). With the higher view the search makes at most 1 + search_ring_points looks.
+        servo_tolerance_px: the object counts as centred when its detected centre lies within this distance of the
+            image centre (px).
+        servo_max_iterations: re-centring moves before giving up (ObjectNotFound when it was lost, else grasp from
+            the last estimate).
+        base_keepout_radius_m: no target closer than this to the base's vertical axis (the arm would fold onto its
+            own base, the camera hits the shoulder).
+        table_edge_margin_m: a target closer than this to the table's edge counts as off the table (the object
+            could hang over the edge; the fingers would close on the edge).
+        reach_margin_m: a target counts as within reach only when the view and grasp poses are also solvable
+            this much further from the base (radially): the arm never works at full stretch, where it is singular.
+        approach_height_m: the gripper comes down over the object from this height above the grasp pose.
+        lift_height_m: how far the held object is lifted to verify the grasp.
+        grasp_clearance_m: lowest point of the pads above the table top during the grasp.
+        grasp_force_n: finger force cap while grasping (N per finger).
+        grasp_attempts: grasps tried before asking for help (the issue's "retry once" is 2).
     """
 
     view_height_m: float = bounded(0.30, 0.10, 1.0)
+    search_height_m: float = bounded(0.45, 0.10, 1.0)
+    search_ring_radius_m: float = bounded(0.15, 0.02, 0.5)
+    search_ring_points: int = bounded(6, 0, 16)
+    servo_tolerance_px: float = bounded(4.0, 0.5, 50.0)
+    servo_max_iterations: int = bounded(4, 1, 20)
+    base_keepout_radius_m: float = bounded(0.20, 0.0, 0.6)
+    table_edge_margin_m: float = bounded(0.02, 0.0, 0.2)
+    reach_margin_m: float = bounded(0.02, 0.0, 0.2)
+    approach_height_m: float = bounded(0.10, 0.02, 0.40)
+    lift_height_m: float = bounded(0.10, 0.02, 0.40)
+    grasp_clearance_m: float = bounded(0.005, 0.001, 0.05)
+    grasp_force_n: float = bounded(40.0, 5.0, 200.0)
+    grasp_attempts: int = bounded(2, 1, 5)
 
 
 @dataclass(frozen=True)
