@@ -1,0 +1,405 @@
+"""Classical acoustic localisation of impacts: onsets, GCC-PHAT pair delays, plane-wave bearings (B6's audio part).
+
+Pipeline for one (7, N) full-scale clip at 48 kHz (an `Observation`'s audio):
+
+1. **Impacts and onsets** (`detect_onsets`): `perception.audio_features.detect_bounce_peaks` finds the impact peaks of
+   the high-passed 2 ms RMS envelope (the paper's bounce peaks). Each peak is refined to an onset on a finer envelope:
+   the channel sum of the squared, high-passed (4th-order Butterworth at `highpass_hz`, zero phase) signals, smoothed
+   over `onset_env_s`; the onset is the first sample after the last one below `onset_fraction` of the envelope's
+   maximum within (peak - `search_back_s`, peak + `search_ahead_s`). Peaks that refine to the same onset count once.
+2. **Pair delays** (`pair_delays`): in a `window_s` window starting `pre_onset_s` before each onset (a few ms: the
+   direct sound and the table-top reflection, which arrives within a sample for a source on the table, before the
+   room's first reflections), GCC-PHAT over the 21 microphone pairs (i < j): the cross-power spectrum
+   X_i conj(X_j), PHAT-weighted (divided by its magnitude) and band-limited to `band_hz`, zero-padded `upsample`-fold
+   before the inverse FFT (band-limited interpolation), the peak searched within +-`max_lag_s`, refined to a
+   sub-sample lag by parabolic interpolation through the peak and its two neighbours. The lag tau_ij = t_i - t_j is
+   the arrival time at microphone i minus that at microphone j (positive: the sound reached j first). The peak height
+   (1 for a perfectly coherent pair) is the pair's strength.
+3. **Bearing** (`plane_wave_bearing`): for a far-field plane wave from the horizontal direction u (unit, from the
+   array towards the source) the arrival time at microphone m is t0 - p_m . u / c, so tau_ij = -(p_i - p_j) . s with
+   the horizontal slowness s = u / c. A weighted least-squares fit of s to the 21 delays (weights: pair strengths) over
+   the microphones' world xy (the seven microphones lie in one horizontal plane, so only the horizontal slowness is
+   observable) gives the azimuth atan2(s_y, s_x) in the world frame (rad, counter-clockwise from +x), the apparent
+   speed 1 / |s| (about c for a source near the array's plane) and the rms delay residual (s).
+
+`localise_impacts` runs steps 1 and 2 and returns an `ImpactSet` that depends on the audio only (no calibration), so
+it can be cached per drop; `ImpactSet.bearings(mic_positions_m)` then applies step 3 with a calibration's microphone
+positions. Times are seconds from the clip's first sample (the recording is not synchronised with the cameras).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
+from perception.errors import PerceptionError
+
+N_MICS = 7
+PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(N_MICS), 2))   # 21 pairs (i, j), i < j
+SPEED_OF_SOUND_MPS = 343.0
+
+
+class LocalisationError(PerceptionError, ValueError):
+    """Audio or microphone geometry given to the localiser has the wrong shape or values."""
+
+
+@dataclass(frozen=True)
+class LocaliserConfig:
+    """Settings of onset detection and GCC-PHAT (see the module docstring). Times in s, frequencies in Hz.
+
+    Attributes:
+        highpass_hz: high-pass corner for the onset envelope and the GCC input.
+        onset_env_s: smoothing of the fine onset envelope.
+        onset_fraction: onset threshold as a fraction of the envelope maximum near the peak (0.1 = -10 dB).
+        search_back_s, search_ahead_s: the search window around each bounce peak.
+        pre_onset_s: the GCC window starts this long before the onset.
+        window_s: GCC window length.
+        band_hz: (low, high) band of the PHAT-weighted cross spectrum.
+        upsample: zero-padding factor of the inverse FFT (interpolation before the parabolic peak refinement).
+        max_lag_s: largest |lag| searched; at least the array's aperture over c (0.08 m / 343 m/s = 233 us).
+        max_impacts: impacts kept per clip (the first ones; a drop has about 5-15 peaks).
+        peak_picker: settings of `detect_bounce_peaks`.
+    """
+
+    highpass_hz: float = 1000.0
+    onset_env_s: float = 0.00025
+    onset_fraction: float = 0.1
+    search_back_s: float = 0.015
+    search_ahead_s: float = 0.003
+    pre_onset_s: float = 0.001
+    window_s: float = 0.003
+    band_hz: tuple[float, float] = (1000.0, 16000.0)
+    upsample: int = 4
+    max_lag_s: float = 0.0003
+    max_impacts: int = 24
+    peak_picker: PeakPickerConfig = PeakPickerConfig()
+
+    def __post_init__(self) -> None:
+        for name in ("highpass_hz", "onset_env_s", "window_s", "max_lag_s", "search_back_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise LocalisationError(f"{name} must be a positive number, got {v!r}")
+        if not 0.0 < self.onset_fraction < 1.0:
+            raise LocalisationError(f"onset_fraction must lie in (0, 1), got {self.onset_fraction!r}")
+        lo, hi = self.band_hz
+        if not 0.0 <= lo < hi:
+            raise LocalisationError(f"band_hz must be (low, high) with 0 <= low < high, got {self.band_hz!r}")
+        if not (isinstance(self.upsample, int) and 1 <= self.upsample <= 32):
+            raise LocalisationError(f"upsample must be an integer in 1..32, got {self.upsample!r}")
+        if not (isinstance(self.max_impacts, int) and self.max_impacts >= 1):
+            raise LocalisationError(f"max_impacts must be a positive integer, got {self.max_impacts!r}")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["band_hz"] = list(self.band_hz)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "LocaliserConfig":
+        data = dict(data)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise LocalisationError(f"localiser config: unknown key {unknown[0]!r}; valid keys are "
+                                    f"{', '.join(sorted(names))}")
+        if "peak_picker" in data and isinstance(data["peak_picker"], dict):
+            data["peak_picker"] = PeakPickerConfig(**data["peak_picker"])
+        if "band_hz" in data:
+            data["band_hz"] = tuple(float(v) for v in data["band_hz"])
+        return cls(**data)
+
+
+def _check_audio(audio: np.ndarray) -> np.ndarray:
+    x = np.asarray(audio, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] != N_MICS or x.shape[1] < 64:
+        raise LocalisationError(f"audio must be ({N_MICS}, samples) with at least 64 samples, got {np.shape(audio)}")
+    if not np.all(np.isfinite(x)):
+        raise LocalisationError("audio holds NaN or infinite samples")
+    return x
+
+
+def highpass(audio: np.ndarray, sample_rate: float, corner_hz: float) -> np.ndarray:
+    """(C, N) zero-phase 4th-order Butterworth high-pass (the same filter on every channel keeps their delays)."""
+    from scipy import signal
+
+    if not 0.0 < corner_hz < sample_rate / 2:
+        return np.asarray(audio, dtype=np.float64)
+    sos = signal.butter(4, corner_hz, "highpass", fs=sample_rate, output="sos")
+    return signal.sosfiltfilt(sos, np.asarray(audio, dtype=np.float64), axis=-1)
+
+
+@dataclass(frozen=True)
+class Onsets:
+    """Impact onsets of one clip.
+
+    Attributes:
+        times_s: (K,) onset times from the clip's first sample (s), ascending.
+        peak_times_s: (K,) the bounce peak each onset belongs to (s).
+        levels_db: (K,) the peak's envelope level above the clip's noise floor (dB).
+    """
+
+    times_s: np.ndarray
+    peak_times_s: np.ndarray
+    levels_db: np.ndarray
+
+
+def detect_onsets(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None,
+                  filtered: np.ndarray | None = None) -> Onsets:
+    """The impact onsets of a (7, N) clip (see the module docstring, step 1).
+
+    Args:
+        audio: (7, N) full-scale samples.
+        sample_rate: Hz.
+        config: localiser settings.
+        filtered: the clip already high-passed at `config.highpass_hz` (saves a filter pass), or None.
+    """
+    from scipy.ndimage import uniform_filter1d
+
+    cfg = config or LocaliserConfig()
+    x = _check_audio(audio)
+    fs = float(sample_rate)
+    peaks = detect_bounce_peaks(x, int(sample_rate), 0.0, cfg.peak_picker)
+    hp = highpass(x, fs, cfg.highpass_hz) if filtered is None else filtered
+    env = uniform_filter1d((hp * hp).sum(axis=0), max(1, int(round(cfg.onset_env_s * fs))), mode="nearest")
+    n = env.shape[0]
+    back, ahead = int(round(cfg.search_back_s * fs)), int(round(cfg.search_ahead_s * fs))
+    onsets, peak_t, levels = [], [], []
+    for tp, lv in zip(peaks.times_s, peaks.levels_db):
+        ip = int(round(tp * fs))
+        lo, hi = max(0, ip - back), min(n, ip + ahead + 1)
+        if hi - lo < 3:
+            continue
+        seg = env[lo:hi]
+        imax = int(np.argmax(seg))
+        below = np.flatnonzero(seg[:imax + 1] < cfg.onset_fraction * seg[imax])
+        i_on = lo + (int(below[-1]) + 1 if len(below) else 0)
+        if onsets and i_on <= onsets[-1]:
+            continue  # the same impact reached from two peaks
+        onsets.append(i_on)
+        peak_t.append(float(tp))
+        levels.append(float(lv))
+    return Onsets(np.asarray(onsets, dtype=float) / fs, np.asarray(peak_t, dtype=float),
+                  np.asarray(levels, dtype=float))
+
+
+def _parabolic(y_m: np.ndarray, y_0: np.ndarray, y_p: np.ndarray) -> np.ndarray:
+    """Offset in (-0.5, 0.5) of a parabola's vertex through (-1, y_m), (0, y_0), (1, y_p)."""
+    den = y_m - 2.0 * y_0 + y_p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(den < 0, 0.5 * (y_m - y_p) / den, 0.0)
+    return np.clip(d, -0.5, 0.5)
+
+
+def pair_delays(segment: np.ndarray, sample_rate: float, config: LocaliserConfig | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """GCC-PHAT delays of the 21 microphone pairs over one (7, L) segment (module docstring, step 2).
+
+    Returns:
+        delays_s: (21,) tau_ij = t_i - t_j for the pairs of `PAIRS` (s).
+        strengths: (21,) GCC-PHAT peak heights (about 1 for a coherent pair, near 0 for noise).
+    """
+    cfg = config or LocaliserConfig()
+    seg = np.asarray(segment, dtype=np.float64)
+    if seg.ndim != 2 or seg.shape[0] != N_MICS or seg.shape[1] < 8:
+        raise LocalisationError(f"segment must be ({N_MICS}, samples >= 8), got {seg.shape}")
+    fs = float(sample_rate)
+    L = seg.shape[1]
+    nfft = 1 << int(np.ceil(np.log2(2 * L)))
+    taper = np.hanning(L + 2)[1:-1] ** 0.5            # soft edges, little loss of the direct sound
+    X = np.fft.rfft(seg * taper, n=nfft, axis=1)      # (7, nfft/2 + 1)
+    freqs = np.fft.rfftfreq(nfft, 1.0 / fs)
+    band = (freqs >= cfg.band_hz[0]) & (freqs <= cfg.band_hz[1])
+    i_idx = np.array([p[0] for p in PAIRS])
+    j_idx = np.array([p[1] for p in PAIRS])
+    cross = X[i_idx] * np.conj(X[j_idx])               # (21, F)
+    cross = np.where(band[None], cross / np.maximum(np.abs(cross), 1e-30), 0.0)
+    n_up = nfft * cfg.upsample
+    r = np.fft.irfft(cross, n=n_up, axis=1) * (n_up / max(1, int(band.sum())) / 2.0)   # peak ~1 when coherent
+    max_lag = int(np.ceil(cfg.max_lag_s * fs * cfg.upsample))
+    lags = np.concatenate([r[:, n_up - max_lag:], r[:, :max_lag + 1]], axis=1)       # lags -max_lag..max_lag
+    k = np.argmax(lags, axis=1)
+    rows = np.arange(len(PAIRS))
+    km = np.clip(k - 1, 0, lags.shape[1] - 1)
+    kp = np.clip(k + 1, 0, lags.shape[1] - 1)
+    d = _parabolic(lags[rows, km], lags[rows, k], lags[rows, kp])
+    d = np.where((k == 0) | (k == lags.shape[1] - 1), 0.0, d)
+    lag_up = k - max_lag + d
+    return lag_up / (fs * cfg.upsample), lags[rows, k]
+
+
+@dataclass(frozen=True)
+class ImpactSet:
+    """The impacts of one clip with their pair delays (audio only: independent of any calibration).
+
+    Attributes:
+        onsets: the impact onsets (`Onsets`), K of them (at most `max_impacts`).
+        delays_s: (K, 21) GCC-PHAT pair delays tau_ij = t_i - t_j (s), pairs as in `PAIRS`.
+        strengths: (K, 21) GCC-PHAT peak heights.
+        direct_db: (K,) energy of the high-passed channel sum in the GCC window (dB full scale).
+        drr_db: (K,) that energy over the energy of the next 5-30 ms (dB; a direct-to-reverberant ratio, which falls
+            with distance).
+    """
+
+    onsets: Onsets
+    delays_s: np.ndarray
+    strengths: np.ndarray
+    direct_db: np.ndarray
+    drr_db: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.onsets.times_s)
+
+    def bearings(self, mic_positions_m: np.ndarray, speed_of_sound_mps: float = SPEED_OF_SOUND_MPS) -> "Bearings":
+        """The plane-wave bearing of every impact (see `plane_wave_bearing`)."""
+        mics = check_mic_positions(mic_positions_m)
+        out = [plane_wave_bearing(self.delays_s[k], mics, self.strengths[k]) for k in range(len(self))]
+        if not out:
+            return Bearings(np.zeros(0), np.zeros(0), np.zeros(0))
+        az, speed, res = (np.array(v, dtype=float) for v in zip(*out))
+        return Bearings(az, speed, res)
+
+    # --- a flat array form for caches: (max_impacts, 1 + 3 + 2 * 21) with NaN rows beyond K ---------------------
+    ROW = 3 + 2 + 2 * len(PAIRS)
+
+    def to_array(self, max_impacts: int) -> np.ndarray:
+        """(max_impacts, 47) float64: per impact onset, peak time, level, direct dB, DRR dB, 21 delays, 21
+        strengths; NaN rows after the last impact."""
+        out = np.full((max_impacts, self.ROW), np.nan)
+        k = min(len(self), max_impacts)
+        o = self.onsets
+        out[:k, 0] = o.times_s[:k]
+        out[:k, 1] = o.peak_times_s[:k]
+        out[:k, 2] = o.levels_db[:k]
+        out[:k, 3] = self.direct_db[:k]
+        out[:k, 4] = self.drr_db[:k]
+        out[:k, 5:5 + len(PAIRS)] = self.delays_s[:k]
+        out[:k, 5 + len(PAIRS):] = self.strengths[:k]
+        return out
+
+    @classmethod
+    def from_array(cls, arr: np.ndarray) -> "ImpactSet":
+        """Inverse of `to_array` (rows with a NaN onset are dropped)."""
+        a = np.asarray(arr, dtype=float)
+        if a.ndim != 2 or a.shape[1] != cls.ROW:
+            raise LocalisationError(f"impact array must be (K, {cls.ROW}), got {a.shape}")
+        a = a[np.isfinite(a[:, 0])]
+        return cls(Onsets(a[:, 0], a[:, 1], a[:, 2]), a[:, 5:5 + len(PAIRS)], a[:, 5 + len(PAIRS):], a[:, 3], a[:, 4])
+
+
+@dataclass(frozen=True)
+class Bearings:
+    """Per-impact plane-wave fits.
+
+    Attributes:
+        azimuth_rad: (K,) world-frame azimuth of the direction from the array to the source (rad, from +x towards +y).
+        apparent_speed_mps: (K,) 1 / |horizontal slowness| (about c for a well-fitted source near the array plane;
+            much larger for an incoherent impact).
+        residual_s: (K,) rms residual of the 21 delays after the fit (s).
+    """
+
+    azimuth_rad: np.ndarray
+    apparent_speed_mps: np.ndarray
+    residual_s: np.ndarray
+
+
+def check_mic_positions(mic_positions_m) -> np.ndarray:
+    """(7, 3) finite microphone positions (m), checked."""
+    if mic_positions_m is None:
+        raise LocalisationError("the calibration has no microphone positions (mic_positions_m is None); bearings "
+                                "need the array geometry")
+    m = np.asarray(mic_positions_m, dtype=float)
+    if m.shape != (N_MICS, 3) or not np.all(np.isfinite(m)):
+        raise LocalisationError(f"mic_positions_m must be finite ({N_MICS}, 3) metres, got shape {m.shape}")
+    return m
+
+
+def plane_wave_bearing(delays_s: np.ndarray, mic_positions_m: np.ndarray, weights: np.ndarray | None = None
+                       ) -> tuple[float, float, float]:
+    """Weighted least-squares horizontal plane-wave fit to 21 pair delays (module docstring, step 3).
+
+    Args:
+        delays_s: (21,) tau_ij = t_i - t_j (s) for `PAIRS`.
+        mic_positions_m: (7, 3) world microphone positions in channel order (m); only x, y are used.
+        weights: (21,) non-negative pair weights (default: equal).
+
+    Returns:
+        (azimuth_rad, apparent_speed_mps, residual_s).
+    """
+    tau = np.asarray(delays_s, dtype=float).reshape(-1)
+    if tau.shape != (len(PAIRS),):
+        raise LocalisationError(f"delays_s must be ({len(PAIRS)},), got {np.shape(delays_s)}")
+    mics = check_mic_positions(mic_positions_m)
+    D = np.array([mics[i, :2] - mics[j, :2] for i, j in PAIRS])       # (21, 2)
+    w = np.ones(len(PAIRS)) if weights is None else np.clip(np.asarray(weights, dtype=float).reshape(-1), 0, None)
+    ok = np.isfinite(tau) & np.isfinite(w)
+    sw = np.sqrt(np.where(ok, w, 0.0)) + 1e-9 * ok
+    A = -D * sw[:, None]
+    b = np.where(ok, tau, 0.0) * sw
+    s, *_ = np.linalg.lstsq(A, b, rcond=None)
+    resid = float(np.sqrt(np.mean((tau[ok] + D[ok] @ s) ** 2))) if ok.any() else float("nan")
+    norm = float(np.hypot(*s))
+    return float(np.arctan2(s[1], s[0])), (1.0 / norm if norm > 0 else float("inf")), resid
+
+
+def localise_impacts(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None) -> ImpactSet:
+    """Onsets and GCC-PHAT pair delays of every impact of a (7, N) clip (module docstring, steps 1-2).
+
+    Raises:
+        LocalisationError: the audio is not (7, N) finite samples.
+    """
+    cfg = config or LocaliserConfig()
+    x = _check_audio(audio)
+    fs = float(sample_rate)
+    hp = highpass(x, fs, cfg.highpass_hz)
+    on = detect_onsets(x, int(sample_rate), cfg, filtered=hp)
+    k = min(len(on.times_s), cfg.max_impacts)
+    on = Onsets(on.times_s[:k], on.peak_times_s[:k], on.levels_db[:k])
+    pre, win = int(round(cfg.pre_onset_s * fs)), int(round(cfg.window_s * fs))
+    tail0, tail1 = int(round(0.005 * fs)), int(round(0.030 * fs))
+    n = x.shape[1]
+    delays = np.full((k, len(PAIRS)), np.nan)
+    strengths = np.zeros((k, len(PAIRS)))
+    direct = np.full(k, np.nan)
+    drr = np.full(k, np.nan)
+    mono = hp.sum(axis=0)
+    for m, t in enumerate(on.times_s):
+        i0 = int(round(t * fs)) - pre
+        i0 = min(max(0, i0), max(0, n - win))
+        seg = hp[:, i0:i0 + win]
+        if seg.shape[1] < 8:
+            continue
+        delays[m], strengths[m] = pair_delays(seg, fs, cfg)
+        e_direct = float(np.mean(mono[i0:i0 + win] ** 2))
+        tail = mono[i0 + tail0:i0 + tail1]
+        e_tail = float(np.mean(tail ** 2)) if len(tail) else float("nan")
+        direct[m] = 10.0 * np.log10(max(e_direct, 1e-30))
+        drr[m] = 10.0 * np.log10(max(e_direct, 1e-30) / max(e_tail, 1e-30)) if np.isfinite(e_tail) else np.nan
+    return ImpactSet(on, delays, strengths, direct, drr)
+
+
+def expected_delays(source_m: np.ndarray, mic_positions_m: np.ndarray,
+                    speed_of_sound_mps: float = SPEED_OF_SOUND_MPS) -> np.ndarray:
+    """(21,) exact pair delays tau_ij = t_i - t_j (s) of a point source at `source_m` (3,) (spherical wave)."""
+    mics = check_mic_positions(mic_positions_m)
+    t = np.linalg.norm(mics - np.asarray(source_m, dtype=float)[None], axis=1) / speed_of_sound_mps
+    return np.array([t[i] - t[j] for i, j in PAIRS])
+
+
+def azimuth_to(point_xy_m: np.ndarray, mic_positions_m: np.ndarray) -> np.ndarray:
+    """(...,) world azimuth (rad) from the array's centroid to xy points (..., 2)."""
+    c = check_mic_positions(mic_positions_m)[:, :2].mean(axis=0)
+    p = np.asarray(point_xy_m, dtype=float)
+    return np.arctan2(p[..., 1] - c[1], p[..., 0] - c[0])
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+
+
+__all__ = ["PAIRS", "N_MICS", "SPEED_OF_SOUND_MPS", "LocaliserConfig", "LocalisationError", "Onsets", "ImpactSet",
+           "Bearings", "detect_onsets", "pair_delays", "plane_wave_bearing", "localise_impacts", "expected_delays",
+           "azimuth_to", "wrap_angle", "highpass", "check_mic_positions"]
