@@ -24,6 +24,35 @@ class RobotDescriptionError(ValueError):
     """robots/<name>.yaml, or the URDF it names, is missing or inconsistent."""
 
 
+@dataclass(frozen=True)
+class AddedFrame:
+    """A frame the URDF lacks, defined in the robot file as a fixed offset from a URDF link.
+
+    Attributes:
+        name: the frame's name (used like a link name everywhere: kinematics, the simulated arm).
+        parent: the URDF link it is attached to.
+        xyz_m: (3,) offset of the frame's origin in the parent link frame (m).
+        rpy_rad: (3,) roll, pitch, yaw of the frame relative to the parent link (rad; URDF convention,
+            R = Rz(yaw) Ry(pitch) Rx(roll)).
+    """
+
+    name: str
+    parent: str
+    xyz_m: tuple[float, float, float]
+    rpy_rad: tuple[float, float, float]
+
+    def offset_matrix(self) -> np.ndarray:
+        """(4, 4) pose of the frame in its parent link frame."""
+        r, p, y = self.rpy_rad
+        cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+        T = np.eye(4)
+        T[:3, :3] = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                              [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                              [-sp, cp * sr, cp * cr]])
+        T[:3, 3] = self.xyz_m
+        return T
+
+
 @dataclass(frozen=True, eq=False)
 class RobotDescription:
     """Robot facts (SI units; arrays are (7,) in `arm_joint_names` order, read-only).
@@ -62,6 +91,7 @@ class RobotDescription:
     camera_cx: float
     camera_cy: float
     camera_fps: float
+    added_frames: tuple[AddedFrame, ...] = ()
 
     def within_limits(self, q: np.ndarray, tol_rad: float = 0.0) -> bool:
         """True when the (7,) configuration lies inside the (margin-reduced) position limits, up to `tol_rad`."""
@@ -69,15 +99,16 @@ class RobotDescription:
         return bool(np.all(q >= self.lower_limits_rad - tol_rad) and np.all(q <= self.upper_limits_rad + tol_rad))
 
 
-def _section(data: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
-    """Check that `data` is a mapping with exactly `keys`."""
+def _section(data: Any, keys: tuple[str, ...], where: str, optional: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Check that `data` is a mapping with exactly `keys`, plus any of `optional`."""
+    valid = keys + optional
     if not isinstance(data, Mapping):
-        raise RobotDescriptionError(f"{where}: expected a mapping with keys {', '.join(keys)}, got {data!r}")
-    unknown = sorted(set(data) - set(keys))
+        raise RobotDescriptionError(f"{where}: expected a mapping with keys {', '.join(valid)}, got {data!r}")
+    unknown = sorted(set(data) - set(valid), key=str)
     missing = [k for k in keys if k not in data]
     if unknown:
         raise RobotDescriptionError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; "
-                                    f"valid keys are {', '.join(keys)}")
+                                    f"valid keys are {', '.join(valid)}")
     if missing:
         raise RobotDescriptionError(f"{where}: missing key(s) {', '.join(missing)}; "
                                     f"required keys are {', '.join(keys)}")
@@ -140,9 +171,66 @@ def _resolve(name_or_path: str | Path) -> Path:
     return path
 
 
+EXAMPLE_ROBOT_DATA_PREFIX = "example-robot-data:"
+"""A `urdf:` value starting with this names a file in the installed example-robot-data package's share folder."""
+
+
+def example_robot_data_dir() -> Path:
+    """The installed example-robot-data share folder (holds robots/<name>_description/...).
+
+    Raises:
+        RobotDescriptionError: the example-robot-data package is not installed.
+    """
+    from importlib import metadata
+
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError:
+        raise RobotDescriptionError("urdf: the example-robot-data package is not installed "
+                                    "(pip install example-robot-data)") from None
+    return Path(dist.locate_file("cmeel.prefix/share/example-robot-data")).resolve()
+
+
+def _resolve_urdf(value: Any) -> Path:
+    if not isinstance(value, str) or not value:
+        raise RobotDescriptionError(f"urdf: {value!r} is not valid; expected a file name in {URDF_DIR} or "
+                                    f"'{EXAMPLE_ROBOT_DATA_PREFIX}<path in its share folder>'")
+    if value.startswith(EXAMPLE_ROBOT_DATA_PREFIX):
+        root = example_robot_data_dir()
+        path = (root / value[len(EXAMPLE_ROBOT_DATA_PREFIX):]).resolve()
+        if not path.is_file():
+            found = ", ".join(sorted(p.name for p in (root / "robots").glob("*_description")))
+            raise RobotDescriptionError(f"urdf: no such file {path}; example-robot-data's robots are {found}")
+        return path
+    path = (URDF_DIR / value).resolve()
+    if not path.is_file():
+        found = ", ".join(sorted(p.name for p in URDF_DIR.glob("*.urdf")))
+        raise RobotDescriptionError(f"urdf: no such file {path}; files in {URDF_DIR} are {found}")
+    return path
+
+
+def _added_frames(value: Any) -> tuple[AddedFrame, ...]:
+    if not isinstance(value, Mapping):
+        raise RobotDescriptionError(f"added_frames: expected a mapping of frame name -> {{parent, xyz_m, rpy_rad}}, "
+                                    f"got {value!r}")
+    frames = []
+    for name, spec in value.items():
+        where = f"added_frames.{name}"
+        if not isinstance(name, str) or not name:
+            raise RobotDescriptionError(f"added_frames: frame name {name!r} is not valid; expected a non-empty name")
+        spec = _section(spec, ("parent", "xyz_m", "rpy_rad"), where)
+        if not isinstance(spec["parent"], str):
+            raise RobotDescriptionError(f"{where}.parent: {spec['parent']!r} is not valid; expected a URDF link name")
+        frames.append(AddedFrame(name, spec["parent"],
+                                 tuple(float(v) for v in _numbers(spec["xyz_m"], f"{where}.xyz_m", length=3)),
+                                 tuple(float(v) for v in _numbers(spec["rpy_rad"], f"{where}.rpy_rad", length=3))))
+    return tuple(frames)
+
+
 _TOP_KEYS = ("urdf", "arm_joints", "finger_joints", "joint_limits_rad", "limit_margin_rad", "velocity_limits_rad_s",
              "acceleration_limits_rad_s2", "jerk_limits_rad_s3", "cartesian_limits", "home_q_rad", "drop_seed_q_rad",
              "frames", "gripper", "camera")
+_OPTIONAL_TOP_KEYS = ("added_frames",)
 
 
 def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescription:
@@ -159,12 +247,10 @@ def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescriptio
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise RobotDescriptionError(f"{path}: not valid YAML ({exc})") from exc
-    top = _section(data, _TOP_KEYS, str(path))
+    top = _section(data, _TOP_KEYS, str(path), optional=_OPTIONAL_TOP_KEYS)
 
-    urdf_path = (URDF_DIR / str(top["urdf"])).resolve()
-    if not urdf_path.is_file():
-        found = ", ".join(sorted(p.name for p in URDF_DIR.glob("*.urdf")))
-        raise RobotDescriptionError(f"urdf: no such file {urdf_path}; files in {URDF_DIR} are {found}")
+    urdf_path = _resolve_urdf(top["urdf"])
+    added = _added_frames(top.get("added_frames", {}))
 
     limits = _section(top["joint_limits_rad"], ("lower", "upper"), "joint_limits_rad")
     lower = _numbers(limits["lower"], "joint_limits_rad.lower", allow_null=True)
@@ -225,6 +311,7 @@ def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescriptio
         camera_cx=_number(cam["cx"], "camera.cx"),
         camera_cy=_number(cam["cy"], "camera.cy"),
         camera_fps=_number(cam["fps"], "camera.fps", positive=True),
+        added_frames=added,
     )
     for key in ("velocity_limits_rad_s", "acceleration_limits_rad_s2", "jerk_limits_rad_s3"):
         if np.any(getattr(desc, key) <= 0):

@@ -23,7 +23,7 @@ from sim.cameras import PinholeCamera
 from sim.contacts import ContactLog, Impact
 from sim.errors import SimError
 from sim.scenario import Scenario, load_scenario
-from sim.world import DropWorld, ReleaseDisturbance
+from sim.world import DropWorld, ReleaseDisturbance, drop_seeds
 
 CAMERAS = ("wrist", "ceiling")
 
@@ -100,13 +100,6 @@ class DropRecord:
     def ever_left_wrist_view(self) -> bool:
         """The object's centre was outside the wrist camera's initial image at some time after the release."""
         return not bool(self.release_camera.in_view(self.position_m).all())
-
-
-def drop_seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """Independent generators for the release disturbances and for the audio of drop `seed`."""
-    ss = np.random.SeedSequence([int(seed), 0x0D20])
-    release_ss, audio_ss = ss.spawn(2)
-    return np.random.default_rng(release_ss), np.random.default_rng(audio_ss)
 
 
 def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAMERAS, audio: bool = True,

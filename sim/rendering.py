@@ -2,20 +2,34 @@
 
 PyBullet's tiny renderer spends most of its time filling large triangles (the table, the floor): about 20 ms per
 320x240 frame here, against 1.4 ms for the object alone. During a drop only the object moves, so the scene is
-rendered once per camera pose and scene version, the object is rendered by the same renderer in a client of its own
+rendered once per camera pose and scene state, the object is rendered by the same renderer in a client of its own
 (same camera matrices, same default lighting, no shadows), and each pixel takes whichever surface is nearer in the
 depth buffer. The result equals a full render of the scene with the object in it.
+
+The caller describes the state of what moves in the scene client with a vector (the world passes every joint
+position of the arm, fingers included, see `sim.arm.SimulatedArm.state_vector`): a background is reused only for
+the same camera pose and intrinsics and a state within `STATE_TOLERANCE` of the one it was rendered at (compared
+with the rendered state, so drift cannot accumulate), so a view of an arm moved by its motors always shows the arm
+where it is now (1e-5 rad at 1 m is 10 um, far below a pixel). The cache is a small LRU (`BACKGROUND_CACHE_SIZE`
+entries): a camera moving with the arm renders a new background every frame without growing memory.
 
 The physics client holds the object without a visual shape (so scene renders are object-free); the overlay client
 holds the object's visual shape only.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from sim.bullet import connect, pb
 from sim.cameras import PinholeCamera
 from sim.objects import ObjectGeometry
+
+BACKGROUND_CACHE_SIZE = 4
+"""Cached backgrounds kept (least recently used dropped first): a wrist and a ceiling view at two arm states."""
+STATE_TOLERANCE = 1e-5
+"""Largest change of any scene-state entry (rad or m) for which a cached background is reused."""
 
 
 class CompositingRenderer:
@@ -35,27 +49,51 @@ class CompositingRenderer:
             specularColor=[0.1, 0.1, 0.1])
         self.overlay_body = self.overlay_client.createMultiBody(0.0, -1, vis, basePosition=[0, 0, -10])
         self.scene_version = 0
-        self._backgrounds: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self.cache_size = BACKGROUND_CACHE_SIZE
+        # entry id -> (camera key, scene state, rgb, depth), least recently used first
+        self._backgrounds: OrderedDict[int, tuple[tuple, np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        self._next_entry = 0
+        self.background_renders = 0   # how many backgrounds were rendered (cache misses)
 
     def scene_changed(self) -> None:
-        """Call after anything but the object moved (the arm, the fingers): cached backgrounds are dropped."""
+        """Drop every cached background (for a change the scene state does not describe, e.g. a body added)."""
         self.scene_version += 1
         self._backgrounds.clear()
 
-    def background(self, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
-        """(rgb, depth) of the scene without the object, cached per camera pose and scene version."""
-        key = (camera.T_world_cam.tobytes(), camera.intrinsics, self.scene_version)
-        if key not in self._backgrounds:
-            rgb, depth = camera.render_rgbd(self.scene_client)
-            rgb.flags.writeable = False  # shared by every frame that does not show the object
-            depth.flags.writeable = False
-            self._backgrounds[key] = (rgb, depth)
-        return self._backgrounds[key]
+    def background(self, camera: PinholeCamera, scene_state: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(rgb, depth) of the scene without the object, cached per camera pose, intrinsics and scene state.
 
-    def render(self, camera: PinholeCamera, object_position_m, object_quaternion_xyzw) -> np.ndarray:
-        """(H, W, 3) uint8 RGB of the scene with the object at the given pose (read-only when the object is hidden:
-        the cached background itself)."""
-        bg_rgb, bg_depth = self.background(camera)
+        Args:
+            scene_state: (S,) positions of everything that moves in the scene client (rad, m): the arm's joints.
+                A cached background rendered at a state within `STATE_TOLERANCE` (every entry) is reused.
+        """
+        cam_key = (camera.T_world_cam.tobytes(), camera.intrinsics, self.scene_version)
+        state = np.zeros(0) if scene_state is None else np.asarray(scene_state, dtype=float).reshape(-1)
+        for entry, (key, cached_state, rgb, depth) in self._backgrounds.items():
+            if key == cam_key and cached_state.shape == state.shape and (
+                    state.size == 0 or np.max(np.abs(cached_state - state)) <= STATE_TOLERANCE):
+                self._backgrounds.move_to_end(entry)
+                return rgb, depth
+        rgb, depth = camera.render_rgbd(self.scene_client)
+        rgb.flags.writeable = False  # shared by every frame that does not show the object
+        depth.flags.writeable = False
+        self.background_renders += 1
+        self._backgrounds[self._next_entry] = (cam_key, state.copy(), rgb, depth)
+        self._next_entry += 1
+        while len(self._backgrounds) > self.cache_size:
+            self._backgrounds.popitem(last=False)
+        return rgb, depth
+
+    @property
+    def cached_backgrounds(self) -> int:
+        """Number of backgrounds held now (at most `cache_size`)."""
+        return len(self._backgrounds)
+
+    def render(self, camera: PinholeCamera, object_position_m, object_quaternion_xyzw,
+               scene_state: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of the scene (in the state `scene_state`, see `background`) with the object at the
+        given pose (read-only when the object is hidden: the cached background itself)."""
+        bg_rgb, bg_depth = self.background(camera, scene_state)
         self.overlay_client.resetBasePositionAndOrientation(self.overlay_body, list(map(float, object_position_m)),
                                                             list(map(float, object_quaternion_xyzw)))
         obj_rgb, obj_depth = camera.render_rgbd(self.overlay_client)

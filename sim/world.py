@@ -1,15 +1,19 @@
-"""The simulated drop world: one PyBullet client with a table, the Gen3 arm, calibration boards and the object.
+"""The simulated drop world: one PyBullet client with the scene, the arm and the sensors, driven step by step.
 
 Typical use::
 
     with DropWorld(scenario) as world:
-        world.prepare_release(rng)          # arm at the release pose, object held, disturbances drawn
-        world.release()                      # t = 0
+        world.reset(seed)                    # arm at the release pose holding the object, disturbances drawn
+        world.release()                      # t = 0: the fingers snap open
         while world.time_s < 3.0:
             world.step()                     # records contacts and the object's state
 
-The world exposes the arm only through joint names and frame poses, the sensors through camera models, and the
-physics through the `ContactLog`; the recovery stack talks to it through its own driver interface.
+The world is three parts in one client: the scene (`sim.scene.Scene`: table, floor, boards, object), the simulated arm
+(`sim.arm.SimulatedArm`: joints driven by their motors within the URDF's effort and velocity limits, fingers that
+hold by contact and friction) and the sensors (`sim.sensors.Sensors`: wrist and ceiling cameras that render what is
+there now). `reset(seed)` reproduces a seeded drop in the same client: the physics state saved right after the
+world was built (contact caches included) is restored, then the release is set up from the seed. After the release
+the arm moves only by its motors (`arm.command_positions`, as the recovery stack's driver does) and `step`.
 """
 from __future__ import annotations
 
@@ -18,29 +22,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.description import RobotDescription, load_robot_description
+from sim.arm import SimulatedArm
 from sim.arm_pose import solve_look_down_pose
 from sim.bullet import connect, pb
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+from sim.cameras import PinholeCamera
 from sim.contacts import ContactLog
-from sim.markers import add_charuco_boards
-from sim.objects import ObjectGeometry, create_body, object_geometry
-from sim.rendering import CompositingRenderer
 from sim.scenario import Scenario
+from sim.scene import ObjectState, Scene
+from sim.sensors import Sensors
 
 
-@dataclass(frozen=True)
-class ObjectState:
-    """The object's rigid-body state in the world frame.
-
-    Attributes:
-        position_m: (3,) centre of mass. quaternion_xyzw: (4,) orientation.
-        linear_velocity_mps: (3,). angular_velocity_rad_s: (3,).
-    """
-
-    position_m: np.ndarray
-    quaternion_xyzw: np.ndarray
-    linear_velocity_mps: np.ndarray
-    angular_velocity_rad_s: np.ndarray
+def drop_seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent generators for the release disturbances and for the audio of drop `seed`."""
+    ss = np.random.SeedSequence([int(seed), 0x0D20])
+    release_ss, audio_ss = ss.spawn(2)
+    return np.random.default_rng(release_ss), np.random.default_rng(audio_ss)
 
 
 @dataclass(frozen=True)
@@ -81,29 +77,33 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(R).as_quat()
 
 
-def _matrix_from_quat(q) -> np.ndarray:
-    return np.asarray(pb.getMatrixFromQuaternion(q), dtype=float).reshape(3, 3)
-
-
 class DropWorld:
-    """One PyBullet world (one client) for drops of one scenario.
+    """One PyBullet world (one client) for drops and closed-loop episodes of one scenario.
 
     Args:
         scenario: the validated scenario.
         robot: a loaded RobotDescription; by default the scenario's `robot`.
         gui: open PyBullet's GUI instead of the headless DIRECT client.
+
+    Attributes:
+        scene, arm, sensors: the three parts (see the module docstring).
+        client: the BulletClient. contacts: the object's contacts since the last reset.
+        time_s, steps: simulated time since the release (s) and physics steps taken.
+        seed: the seed of the last `reset` (None before). audio_rng: that seed's audio generator.
     """
 
     def __init__(self, scenario: Scenario, robot: RobotDescription | None = None, gui: bool = False):
         self.scenario = scenario
         self.robot = robot or load_robot_description(scenario.robot)
         self.client = connect(gui)
-        self.renderer: CompositingRenderer | None = None
+        self.sensors: Sensors | None = None
         try:
             self._build()
         except BaseException:
             self.close()
             raise
+        self.seed: int | None = None
+        self.audio_rng: np.random.Generator | None = None
         self._reset_drop_state()
 
     def _reset_drop_state(self) -> None:
@@ -122,107 +122,111 @@ class DropWorld:
 
     # --- construction -------------------------------------------------------------------------------------------
     def _build(self) -> None:
-        c, sc = self.client, self.scenario
+        c = self.client
         c.resetSimulation()
-        c.setGravity(0, 0, -sc.physics.gravity_mps2)
-        c.setPhysicsEngineParameter(fixedTimeStep=sc.physics.time_step_s, numSubSteps=0,
-                                    numSolverIterations=sc.physics.solver_iterations, deterministicOverlappingPairs=1)
-        tab = sc.table
-        floor_col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=[4.0, 4.0, 0.05])
-        floor_vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=[4.0, 4.0, 0.05], rgbaColor=[0.35, 0.35, 0.38, 1])
-        self.floor_id = c.createMultiBody(0, floor_col, floor_vis, basePosition=[0, 0, -tab.height_m - 0.05])
-        half = [tab.size_m[0] / 2, tab.size_m[1] / 2, tab.thickness_m / 2]
-        t_col = c.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
-        t_vis = c.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(tab.color_rgba))
-        self.table_id = c.createMultiBody(0, t_col, t_vis, basePosition=[*tab.center_xy_m, -tab.thickness_m / 2])
-        for body in (self.table_id, self.floor_id):
-            c.changeDynamics(body, -1, lateralFriction=tab.lateral_friction, restitution=tab.restitution,
-                             rollingFriction=0.0, spinningFriction=0.0)
+        self.scene = Scene(c, self.scenario)
+        self.arm = SimulatedArm(c, self.robot)
+        self.scene.add_boards_and_object()
+        self.sensors = Sensors(self.scenario, self.robot, self.arm, self.scene)
+        self._initial_state = c.saveState()
 
-        self.arm_id = c.loadURDF(str(self.robot.urdf_path), basePosition=[0, 0, 0], useFixedBase=True,
-                                 flags=pb.URDF_USE_INERTIA_FROM_FILE)
-        self.link_index = {}
-        self.joint_index = {}
-        for j in range(c.getNumJoints(self.arm_id)):
-            info = c.getJointInfo(self.arm_id, j)
-            self.joint_index[info[1].decode()] = j
-            self.link_index[info[12].decode()] = j
-        self.link_index[c.getBodyInfo(self.arm_id)[0].decode()] = -1
-        for link in range(-1, c.getNumJoints(self.arm_id)):
-            # The arm is a hard, nearly inelastic surface: e of the pair = the object's e times this.
-            c.changeDynamics(self.arm_id, link, restitution=0.5, lateralFriction=0.8)
-        self.arm_joints = [self.joint_index[n] for n in self.robot.arm_joint_names]
-        self.finger_joints = [self.joint_index[n] for n in self.robot.finger_joint_names]
+    # Names the drop code, the dataset generator and the tests have always used.
+    @property
+    def renderer(self):
+        return None if self.sensors is None else self.sensors.renderer
 
-        self.boards = add_charuco_boards(c, sc.markers) if sc.markers.enabled else []
+    @property
+    def floor_id(self) -> int:
+        return self.scene.floor_id
 
-        ob = sc.object
-        self.geometry: ObjectGeometry = object_geometry(ob.shape, ob.size_m, ob.density_kg_m3)
-        self.object_id = create_body(c, self.geometry, ob.lateral_friction, ob.restitution, ob.rolling_friction,
-                                     ob.spinning_friction)
-        self.renderer = CompositingRenderer(c, self.geometry, ob.color_rgba)
-        cc = sc.ceiling_camera
-        self.ceiling_camera = PinholeCamera(
-            Intrinsics.from_hfov(cc.width, cc.height, np.radians(cc.hfov_deg)),
-            look_down_pose(cc.position_m, np.radians(cc.yaw_deg)))
-        r = self.robot
-        self.wrist_intrinsics = Intrinsics(r.camera_width, r.camera_height, r.camera_fx, r.camera_fy,
-                                           r.camera_cx, r.camera_cy).scaled(sc.wrist_camera.width,
-                                                                            sc.wrist_camera.height)
+    @property
+    def table_id(self) -> int:
+        return self.scene.table_id
+
+    @property
+    def object_id(self) -> int:
+        return self.scene.object_id
+
+    @property
+    def boards(self) -> list:
+        return self.scene.boards
+
+    @property
+    def geometry(self):
+        return self.scene.geometry
+
+    @property
+    def arm_id(self) -> int:
+        return self.arm.body_id
+
+    @property
+    def link_index(self) -> dict[str, int]:
+        return self.arm.link_index
+
+    @property
+    def joint_index(self) -> dict[str, int]:
+        return self.arm.joint_index
+
+    @property
+    def arm_joints(self) -> list[int]:
+        return self.arm.arm_joints
+
+    @property
+    def finger_joints(self) -> list[int]:
+        return self.arm.finger_joints
+
+    @property
+    def ceiling_camera(self) -> PinholeCamera:
+        return self.sensors.ceiling_camera
+
+    @property
+    def wrist_intrinsics(self):
+        return self.sensors.wrist_intrinsics
 
     # --- arm ----------------------------------------------------------------------------------------------------
     def set_arm(self, q: np.ndarray, fingers_m: float) -> None:
-        """Teleport the arm to joint angles `q` (7,) rad and both fingers to `fingers_m`, and hold them there."""
-        c = self.client
-        for j, qi in zip(self.arm_joints, q):
-            c.resetJointState(self.arm_id, j, float(qi))
-        for j in self.finger_joints:
-            c.resetJointState(self.arm_id, j, float(fingers_m))
-        self.hold_arm(q, fingers_m)
-        self.renderer.scene_changed()
+        """Teleport the arm to joint angles `q` (7,) rad and both fingers to `fingers_m`, and hold them there.
+
+        Episode set-up only (the release pose); during an episode the arm moves by its motors.
+        """
+        self.arm.reset_configuration(q, fingers_m)
 
     def hold_arm(self, q: np.ndarray, fingers_m: float) -> None:
-        """Position-control the arm at `q` and the fingers at `fingers_m`.
-
-        The holding torques (100 N·m per joint, 50 N per finger) are well above the gravity load, so the arm stays
-        put during a drop; commanded motion with the joints' own limits belongs to the recovery stack's driver.
-        """
-        c = self.client
-        c.setJointMotorControlArray(self.arm_id, self.arm_joints, pb.POSITION_CONTROL, targetPositions=list(q),
-                                    forces=[100.0] * len(q))
-        c.setJointMotorControlArray(self.arm_id, self.finger_joints, pb.POSITION_CONTROL,
-                                    targetPositions=[fingers_m] * len(self.finger_joints), forces=[50.0, 50.0])
+        """Position-control the arm at `q` and the fingers at `fingers_m` with the URDF's effort and velocity
+        limits (fingers: `sim.arm.DEFAULT_FINGER_FORCE_N`)."""
+        self.arm.command_positions(q)
+        self.arm.command_fingers(fingers_m)
 
     def link_pose(self, link: str) -> np.ndarray:
-        """(4, 4) world pose of an arm link frame (URDF link frame)."""
-        if link not in self.link_index:
-            raise KeyError(f"unknown link {link!r}; links are {', '.join(sorted(self.link_index))}")
-        idx = self.link_index[link]
-        if idx == -1:
-            pos, quat = self.client.getBasePositionAndOrientation(self.arm_id)
-        else:
-            st = self.client.getLinkState(self.arm_id, idx, computeForwardKinematics=True)
-            pos, quat = st[4], st[5]
-        T = np.eye(4)
-        T[:3, :3] = _matrix_from_quat(quat)
-        T[:3, 3] = pos
-        return T
+        """(4, 4) world pose of an arm link frame (URDF link frame or a frame added by the robot file)."""
+        return self.arm.link_pose(link)
 
     def render(self, camera: PinholeCamera) -> np.ndarray:
-        """(H, W, 3) uint8 RGB image of the world, object included, through `camera`."""
-        st = self.object_state()
-        return self.renderer.render(camera, st.position_m, st.quaternion_xyzw)
+        """(H, W, 3) uint8 RGB image of the world now, object included, through `camera`."""
+        return self.sensors.render(camera)
 
     def wrist_camera(self) -> PinholeCamera:
-        """The wrist camera at the arm's current pose (camera_color_frame: z along the optical axis)."""
-        return PinholeCamera(self.wrist_intrinsics, self.link_pose(self.robot.camera_frame))
+        """The wrist camera at the arm's current pose (camera frame: z along the optical axis)."""
+        return self.sensors.wrist_camera()
 
     def motor_positions_m(self) -> np.ndarray:
         """(7, 3) world positions of the arm's joint axes (where motor noise comes from)."""
-        return np.array([self.client.getLinkState(self.arm_id, j, computeForwardKinematics=True)[4]
-                         for j in self.arm_joints])
+        return self.arm.motor_positions_m()
 
-    # --- release ------------------------------------------------------------------------------------------------
+    # --- episode set-up and release -----------------------------------------------------------------------------
+    def reset(self, seed: int) -> ReleaseDisturbance:
+        """Start episode `seed` in this client: restore the state saved after the build, then `prepare_release`
+        with the seed's release generator (`drop_seeds(seed)[0]`); `audio_rng` becomes the seed's audio generator.
+
+        The same seed gives the same drop as a fresh world's (bitwise), whatever ran in this world before.
+        """
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.client.restoreState(self._initial_state)
+        rng_release, self.audio_rng = drop_seeds(int(seed))
+        self.seed = int(seed)
+        return self.prepare_release(rng_release)
+
     def prepare_release(self, rng: np.random.Generator) -> ReleaseDisturbance:
         """Put the arm at the release pose holding the object, and draw this drop's disturbances.
 
@@ -238,7 +242,7 @@ class DropWorld:
         centre = np.array([*sc.release.xy_m, sc.release.height_m + depth])
         q = solve_look_down_pose(self.robot, centre, yaw_rad=yaw, seed_q=self.robot.drop_seed_q)
         self.release_q = q
-        self.set_arm(q, self.robot.finger_closed_m + geo.grasp_width_m / 2.0)
+        self.arm.reset_configuration(q, self.robot.finger_closed_m + geo.grasp_width_m / 2.0)
         # Pinch frame: x along the finger axis (end_effector_link x), z up.
         R_grasp = self.link_pose(self.robot.grasp_frame)[:3, :3]
         x_axis = R_grasp[:, 0] - np.dot(R_grasp[:, 0], [0, 0, 1]) * np.array([0, 0, 1.0])
@@ -256,22 +260,28 @@ class DropWorld:
         return dist
 
     def release(self) -> None:
-        """Open the fingers at once and give the object its release velocities. Sim time is 0 at this instant."""
+        """Open the fingers at once and give the object its release velocities. Sim time is 0 at this instant.
+
+        The accidental drop is modelled as the fingers snapping open (their joints are set to open, the arm's are
+        left where they are and keep their motor targets), as in the calibrated datasets; from here on nothing is
+        teleported.
+        """
         if self.released:
             raise RuntimeError("the object was already released")
         d = self._disturbance
         if d is None:
             raise RuntimeError("call prepare_release(rng) before release() (or it failed: see its error)")
-        self.set_arm(self.release_q, self.robot.finger_open_m)
+        for j in self.arm.finger_joints:
+            self.client.resetJointState(self.arm.body_id, j, float(self.robot.finger_open_m))
+        self.arm.command_fingers(self.robot.finger_open_m)
         self.client.resetBaseVelocity(self.object_id, d.linear_velocity_mps.tolist(),
                                       d.angular_velocity_rad_s.tolist())
         self.released = True
 
     # --- stepping -----------------------------------------------------------------------------------------------
     def object_state(self) -> ObjectState:
-        pos, quat = self.client.getBasePositionAndOrientation(self.object_id)
-        lin, ang = self.client.getBaseVelocity(self.object_id)
-        return ObjectState(np.array(pos), np.array(quat), np.array(lin), np.array(ang))
+        """The object's pose and velocities now."""
+        return self.scene.object_state()
 
     @property
     def at_rest(self) -> bool:
@@ -279,13 +289,9 @@ class DropWorld:
         return self.rest_time_s is not None
 
     def _surface_of(self, body: int) -> str | None:
-        if body == self.table_id:
-            return "table"
-        if body == self.floor_id:
-            return "floor"
-        if body == self.arm_id:
+        if body == self.arm.body_id:
             return "robot"
-        return None
+        return self.scene.surface_of(body)
 
     def step(self) -> ObjectState:
         """Advance one fixed physics step; record the object's contacts. Returns the state after the step."""
@@ -330,14 +336,13 @@ class DropWorld:
 
     def on_table(self, position_m: np.ndarray) -> bool:
         """Whether a point lies on the table: within its outline and above its underside."""
-        t = self.scenario.table
-        return t.contains_xy(position_m[0], position_m[1]) and position_m[2] > -t.thickness_m
+        return self.scene.on_table(position_m)
 
     # --- lifetime -----------------------------------------------------------------------------------------------
     def close(self) -> None:
-        if self.renderer is not None:
-            self.renderer.close()
-            self.renderer = None
+        if self.sensors is not None:
+            self.sensors.close()
+            self.sensors = None
         if self.client is not None:
             self.client.disconnect()
             self.client = None
