@@ -162,7 +162,8 @@ class RecoveryConfig:
             this much further from the base (radially): the arm never works at full stretch, where it is singular.
         approach_height_m: the gripper comes down over the object from this height above the grasp pose.
         lift_height_m: how far the held object is lifted to verify the grasp.
-        grasp_clearance_m: lowest point of the pads above the table top during the grasp.
+        grasp_clearance_m: lowest point of the pads above the table top during the grasp (above the safety
+            envelope's fingertip margin, 5 mm by default).
         grasp_force_n: finger force cap while grasping (N per finger).
         grasp_attempts: grasps tried before asking for help (the issue's "retry once" is 2).
     """
@@ -178,7 +179,7 @@ class RecoveryConfig:
     reach_margin_m: float = bounded(0.02, 0.0, 0.2)
     approach_height_m: float = bounded(0.10, 0.02, 0.40)
     lift_height_m: float = bounded(0.10, 0.02, 0.40)
-    grasp_clearance_m: float = bounded(0.005, 0.001, 0.05)
+    grasp_clearance_m: float = bounded(0.008, 0.001, 0.05)
     grasp_force_n: float = bounded(40.0, 5.0, 200.0)
     grasp_attempts: int = bounded(2, 1, 5)
 

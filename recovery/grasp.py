@@ -1,0 +1,120 @@
+"""The top-down grasp of the centred object: yaw from the image, approach, descend, close, lift, verify.
+
+The grasp yaw comes from the object's outline in the centred wrist image: `cv2.minAreaRect` of the tracker's mask
+gives the direction of one edge; the fingers close along an edge direction (normal to a pair of faces), and of the
+four such yaws (edge + k * 90 deg) the one nearest the gripper's current yaw is tried first. The gripper comes down
+from `recovery.approach_height_m` above the grasp pose (grasp frame at `reachability.grasp_height_m`: the pads'
+lowest point `recovery.grasp_clearance_m` above the table), closes with at most `recovery.grasp_force_n`, and lifts by
+`recovery.lift_height_m`. Verification is the driver's: the fingers stalled on an object after the close and still
+after the lift (`GripperState.holding`, the real gripper's "object detected"). A failed attempt opens the fingers,
+goes back up and raises `GraspFailed`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from recovery.context import RecoveryContext, Sighting
+from recovery.errors import GraspFailed, IKFailed
+from recovery.reachability import grasp_height_m
+
+
+@dataclass(frozen=True)
+class GraspResult:
+    """A verified grasp.
+
+    Attributes:
+        xyz_m: (3,) grasp-frame position of the grasp (m). yaw_rad: grasp yaw (closing axis heading, rad).
+        width_m: pad gap when the fingers stalled (m).
+    """
+
+    xyz_m: np.ndarray
+    yaw_rad: float
+    width_m: float
+
+
+def edge_yaw_rad(sighting: Sighting, tracker) -> float:
+    """World yaw (rad, in [-pi/4, pi/4)) of the object's edges seen in the sighting's image (defined modulo pi/2).
+
+    `cv2.minAreaRect` of the largest contour of the tracker's mask; the image direction of one rectangle side is
+    mapped to the world through the camera's rotation at capture (the camera looks straight down, so image axes lie
+    in the table plane).
+    """
+    import cv2
+
+    mask = tracker.mask(sighting.frame.image_rgb)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return 0.0
+    contour = max(contours, key=cv2.contourArea)
+    (_, _), (_, _), angle_deg = cv2.minAreaRect(contour)
+    a = np.radians(angle_deg)
+    R = sighting.frame.camera.T_world_cam[:3, :3]
+    d = np.cos(a) * R[:, 0] + np.sin(a) * R[:, 1]
+    yaw = float(np.arctan2(d[1], d[0]))
+    return float((yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+def candidate_yaws(edge_yaw: float, current_yaw: float) -> list[float]:
+    """The four grasp yaws edge_yaw + k * pi/2, nearest to `current_yaw` first (rad)."""
+    cands = [edge_yaw + k * np.pi / 2 for k in range(4)]
+    diff = [abs((c - current_yaw + np.pi) % (2 * np.pi) - np.pi) for c in cands]
+    return [float(cands[i]) for i in np.argsort(diff)]
+
+
+def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, z: float, yaws: list[float]):
+    """(yaw, q_pre, q_grasp, q_lift) for the first yaw with all three IK solutions."""
+    cfg = ctx.config
+    q_now = ctx.driver.joint_state().positions_rad
+    last = None
+    for yaw in yaws:
+        try:
+            q_pre = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.approach_height_m]), yaw,
+                                               current_q=q_now)
+            q_grasp = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z]), yaw, current_q=q_pre)
+            q_lift = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.lift_height_m]), yaw,
+                                                current_q=q_grasp)
+            return yaw, q_pre, q_grasp, q_lift
+        except IKFailed as exc:
+            last = exc
+    raise GraspFailed(f"no top-down grasp at ({xy[0]:.3f}, {xy[1]:.3f}, {z:.3f}) m for any of the yaws "
+                      f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg: {last}")
+
+
+def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspResult:
+    """One grasp attempt on the centred object.
+
+    Raises:
+        GraspFailed: no grasp pose, the fingers closed on nothing, or the object slipped during the lift.
+    """
+    cfg = ctx.config
+    xy = np.asarray(sighting.xy_m, dtype=float)
+    z = grasp_height_m(ctx.driver.robot, ctx.rest_height_m, cfg.grasp_clearance_m)
+    edge = edge_yaw_rad(sighting, ctx.tracker)
+    yaws = candidate_yaws(edge, ctx.kinematics.grasp_yaw(ctx.driver.joint_state().positions_rad))
+    yaw, q_pre, q_grasp, q_lift = _solve_grasp_poses(ctx, xy, z, yaws)
+    ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="approach", xyz_m=[xy[0], xy[1], z],
+                 yaw_deg=float(np.degrees(yaw)), edge_yaw_deg=float(np.degrees(edge)))
+    ctx.driver.open_gripper()
+    ctx.mover.move_to(q_pre, purpose="pre_grasp")
+    ctx.mover.move_to(q_grasp, purpose="descend")
+    state = ctx.driver.close_gripper(cfg.grasp_force_n)
+    ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="closed", width_m=state.width_m, holding=state.holding)
+    if not state.holding:
+        ctx.driver.open_gripper()
+        ctx.mover.move_to(q_pre, purpose="retreat")
+        raise GraspFailed(f"attempt {attempt}: the fingers closed to {1000 * state.width_m:.1f} mm without "
+                          f"stalling on the object at ({xy[0]:.3f}, {xy[1]:.3f}) m")
+    ctx.mover.move_to(q_lift, purpose="lift")
+    after = ctx.driver.gripper_state()
+    ctx.log.emit("verify", ctx.now_s, attempt=attempt, holding=after.holding, width_m=after.width_m,
+                 lifted_m=cfg.lift_height_m)
+    if not after.holding:
+        ctx.driver.open_gripper()
+        raise GraspFailed(f"attempt {attempt}: the object slipped out during the {100 * cfg.lift_height_m:.0f} cm "
+                          f"lift (pad gap {1000 * after.width_m:.1f} mm, not stalled)")
+    return GraspResult(np.array([xy[0], xy[1], z]), yaw, float(after.width_m))
+
+
+__all__ = ["GraspResult", "edge_yaw_rad", "candidate_yaws", "grasp_once"]

@@ -1,0 +1,121 @@
+"""Where to look first: the end-location predictors the recovery stack can use, by name.
+
+- `search-only`: no prediction; the search starts at the release point (the grasp frame's xy when the object was let
+  go). Measures what the prediction is worth.
+- anything else: the project's trained predictor, `perception.predictor.Predictor.load(name)`; `None` or
+  `"multimodal"` is the shipped multimodal checkpoint, a path names a checkpoint file, another word a model name.
+  It takes the 7-channel audio, the observed wrist track (65, 2) and the calibration, exactly what the robot has.
+
+Every predictor answers `predict(observation) -> PredictedEnd`. A drop with no observed track (the wrist camera
+never saw the object) falls back to the release point whatever the predictor; the answer says so (`source`).
+"""
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from recovery.errors import RecoveryError
+from recovery.observation import DropObservation
+
+SEARCH_ONLY = "search-only"
+DEFAULT_MODEL = "multimodal"
+
+
+class PredictorUnavailable(RecoveryError):
+    """The requested predictor cannot be loaded (the predictor module is missing, or its checkpoint is)."""
+
+
+@dataclass(frozen=True, eq=False)
+class PredictedEnd:
+    """A predictor's answer for one drop.
+
+    Attributes:
+        end_xy_m: (2,) where the object is expected to rest, world xy (m).
+        trajectory_px: (135, 2) predicted complete trajectory in wrist px at the release pose, or None.
+        source: what produced `end_xy_m`: the predictor's name, or "release_point" for a fallback.
+        seconds: wall time of the prediction (s).
+    """
+
+    end_xy_m: np.ndarray
+    trajectory_px: np.ndarray | None
+    source: str
+    seconds: float
+
+
+class EndPredictor(abc.ABC):
+    """Maps a `DropObservation` to a `PredictedEnd`."""
+
+    name: str = ""
+
+    @abc.abstractmethod
+    def predict(self, observation: DropObservation) -> PredictedEnd:
+        """The predicted end location of one drop."""
+
+
+class SearchOnlyPredictor(EndPredictor):
+    """No prediction: the release point (the grasp frame's xy when the object was let go)."""
+
+    name = SEARCH_ONLY
+
+    def predict(self, observation: DropObservation) -> PredictedEnd:
+        return PredictedEnd(np.array(observation.release_xy_m, dtype=float), None, "release_point", 0.0)
+
+
+class ModelPredictor(EndPredictor):
+    """The trained predictor of `perception.predictor` (audio + observed track + calibration).
+
+    Args:
+        model: a loaded `perception.predictor.Predictor` (anything with `name` and
+            `predict(audio, observed_px, calibration)` returning `trajectory_px` (135, 2) and `end_xy_m` (2,)).
+    """
+
+    def __init__(self, model):
+        self.model = model
+        self.name = str(getattr(model, "name", DEFAULT_MODEL))
+
+    def predict(self, observation: DropObservation) -> PredictedEnd:
+        if observation.observed_px is None or observation.audio is None:
+            return PredictedEnd(np.array(observation.release_xy_m, dtype=float), None, "release_point", 0.0)
+        t0 = time.perf_counter()
+        pred = self.model.predict(observation.audio, observation.observed_px, observation.calibration)
+        end = np.asarray(pred.end_xy_m, dtype=float).reshape(-1)
+        traj = np.asarray(pred.trajectory_px, dtype=float)
+        if end.shape != (2,) or not np.all(np.isfinite(end)):
+            raise RecoveryError(f"predictor {self.name!r} returned end_xy_m {end!r}; expected 2 finite numbers (m)")
+        return PredictedEnd(end, traj, self.name, time.perf_counter() - t0)
+
+
+def _load_model(name: str | None) -> EndPredictor:
+    try:
+        from perception.predictor import Predictor
+    except ImportError as exc:
+        raise PredictorUnavailable(f"predictor {name or DEFAULT_MODEL!r}: perception.predictor is not available "
+                                   f"({exc}); use --predictor {SEARCH_ONLY}") from None
+    path = None if name in (None, DEFAULT_MODEL) else name
+    try:
+        return ModelPredictor(Predictor.load(path))
+    except (OSError, ValueError, KeyError, RuntimeError) as exc:
+        raise PredictorUnavailable(f"predictor {name or DEFAULT_MODEL!r} could not be loaded: {exc}") from None
+
+
+PREDICTORS: dict[str, Callable[[], EndPredictor]] = {SEARCH_ONLY: SearchOnlyPredictor}
+"""Predictors that need no checkpoint, by name; any other name goes to `perception.predictor`."""
+
+
+def load_predictor(name: str | None = None) -> EndPredictor:
+    """The predictor called `name` (None: the shipped multimodal model).
+
+    Raises:
+        PredictorUnavailable: the model cannot be loaded (missing module or checkpoint); the message says what to use.
+    """
+    if name in PREDICTORS:
+        return PREDICTORS[name]()
+    return _load_model(name)
+
+
+__all__ = ["SEARCH_ONLY", "DEFAULT_MODEL", "PredictedEnd", "EndPredictor", "SearchOnlyPredictor", "ModelPredictor",
+           "PredictorUnavailable", "PREDICTORS", "load_predictor"]

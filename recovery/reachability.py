@@ -1,0 +1,130 @@
+"""Before the arm moves: is a target spot a place the recovery may go, and if not, why.
+
+A spot (world xy on the table, m) passes when, in this order:
+
+1. it is finite and lies on the table, at least `recovery.table_edge_margin_m` inside its outline (`off_table`);
+2. it lies outside the base keep-out disc of radius `recovery.base_keepout_radius_m` (`base_keepout`);
+3. the arm can look at it and grasp it (`out_of_reach`): the wrist camera looking straight down from
+   `recovery.view_height_m` above it, the gripper at the approach height above it and at the grasp height, each with
+   an IK solution inside the joint limits with their margins; and the same three poses
+   `recovery.reach_margin_m` further out from the base, so the arm never has to work at full stretch (singular).
+
+`check_spot` returns a `SpotCheck`; `require_spot` raises `TargetUnreachable` with the reason. The arm-specific part
+(the IK) comes from the robot description through `recovery.moves.Kinematics`; nothing here is Gen3-specific.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from recovery.errors import IKFailed, TargetUnreachable
+
+OFF_TABLE = "off_table"
+BASE_KEEPOUT = "base_keepout"
+OUT_OF_REACH = "out_of_reach"
+REASONS = (OFF_TABLE, BASE_KEEPOUT, OUT_OF_REACH)
+"""The reasons a spot fails, in the order they are checked."""
+
+
+@dataclass(frozen=True)
+class SpotCheck:
+    """The verdict on one spot.
+
+    Attributes:
+        xy_m: (2,) the spot (m).
+        ok: the spot passed every check.
+        reason: "" when ok, else one of `REASONS`.
+        message: a readable explanation naming the values.
+        view_q: (7,) IK solution of the view pose over the spot (rad), when it was computed.
+    """
+
+    xy_m: np.ndarray
+    ok: bool
+    reason: str = ""
+    message: str = ""
+    view_q: np.ndarray | None = None
+
+
+def table_edge_distance_m(table, xy_m) -> float:
+    """Signed distance (m) from `xy_m` to the nearest edge of the table outline: positive inside, negative outside."""
+    cx, cy = table.center_xy_m
+    hx, hy = table.size_m[0] / 2.0, table.size_m[1] / 2.0
+    return float(min(hx - abs(xy_m[0] - cx), hy - abs(xy_m[1] - cy)))
+
+
+def grasp_height_m(robot, rest_height_m: float, clearance_m: float) -> float:
+    """Height of the grasp frame above the table for a top-down grasp (m).
+
+    The grasp frame sits midway along the pads; the pads' lowest point stays `clearance_m` above the table, and the
+    frame is no lower than the object's centre (`rest_height_m`), so the pads close on the object's sides.
+    """
+    half_pad = robot.pad_size_m[2] / 2.0
+    return float(max(rest_height_m, half_pad + clearance_m))
+
+
+def check_geometry(xy_m, table, config) -> SpotCheck | None:
+    """Checks 1 and 2 (table and base keep-out); None when both pass, else the failing `SpotCheck`."""
+    xy = np.asarray(xy_m, dtype=float).reshape(-1)
+    if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+        return SpotCheck(np.full(2, np.nan), False, OFF_TABLE, f"spot {xy_m!r} is not 2 finite numbers (m)")
+    edge = table_edge_distance_m(table, xy)
+    if edge < config.table_edge_margin_m:
+        where = "off the table" if edge < 0 else f"{100 * edge:.1f} cm from the table edge"
+        return SpotCheck(xy, False, OFF_TABLE,
+                         f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is {where}; targets must lie at least "
+                         f"{100 * config.table_edge_margin_m:.1f} cm inside the table outline")
+    r = float(np.hypot(*xy))
+    if r < config.base_keepout_radius_m:
+        return SpotCheck(xy, False, BASE_KEEPOUT,
+                         f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is {100 * r:.1f} cm from the base axis, inside the "
+                         f"{100 * config.base_keepout_radius_m:.1f} cm keep-out")
+    return None
+
+
+def check_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=None) -> SpotCheck:
+    """Whether the recovery may go to `xy_m` (see the module docstring).
+
+    Args:
+        xy_m: (2,) the spot, world xy (m).
+        kinematics: a `recovery.moves.Kinematics` (IK of the view and grasp poses).
+        table: the scenario's table section (its outline is configuration the robot knows).
+        config: the scenario's recovery section.
+        rest_height_m: the object's centre height at rest (m).
+        current_q: (7,) joints to start the IK from (rad), or None.
+    """
+    bad = check_geometry(xy_m, table, config)
+    if bad is not None:
+        return bad
+    xy = np.asarray(xy_m, dtype=float).reshape(2)
+    r = float(np.hypot(*xy))
+    z_grasp = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m)
+    outward = xy / r
+    view_q = None
+    for extra in (0.0, config.reach_margin_m):
+        p = xy + extra * outward
+        try:
+            q = kinematics.solve_view(p, config.view_height_m, current_q=current_q)
+            if extra == 0.0:
+                view_q = q
+            q_pre = kinematics.solve_grasp(np.array([p[0], p[1], z_grasp + config.approach_height_m]), None,
+                                           current_q=q)
+            kinematics.solve_grasp(np.array([p[0], p[1], z_grasp]), None, current_q=q_pre)
+        except IKFailed as exc:
+            what = "the spot" if extra == 0.0 else f"{100 * extra:.0f} cm beyond the spot (the reach margin)"
+            return SpotCheck(xy, False, OUT_OF_REACH,
+                             f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m, {100 * r:.1f} cm from the base, is out of reach: "
+                             f"no view or grasp pose at {what} ({exc})")
+    return SpotCheck(xy, True, "", f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is reachable", view_q)
+
+
+def require_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=None) -> SpotCheck:
+    """`check_spot`, raising `TargetUnreachable` (with the reason) when the spot fails."""
+    check = check_spot(xy_m, kinematics, table, config, rest_height_m, current_q)
+    if not check.ok:
+        raise TargetUnreachable(check.reason, check.message)
+    return check
+
+
+__all__ = ["OFF_TABLE", "BASE_KEEPOUT", "OUT_OF_REACH", "REASONS", "SpotCheck", "check_spot", "require_spot",
+           "check_geometry", "table_edge_distance_m", "grasp_height_m"]

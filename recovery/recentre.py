@@ -1,0 +1,130 @@
+"""Finding the object in the wrist image and centring the camera over it.
+
+`find_object` is the bounded search: the first look from `recovery.view_height_m` over the predicted spot; when the
+object is not in that image, a higher look (`recovery.search_height_m`) over the same spot, then a ring of
+`recovery.search_ring_points` looks at `recovery.search_ring_radius_m` around it (spots off the table, in the base
+keep-out or out of reach are skipped). It raises `ObjectNotFound` when none of those images shows the object.
+
+`recentre` is the visual servo: each wrist detection is back-projected through the camera's pose at capture onto the
+object's rest plane, the camera moves to look straight down over that point from the view height, and it looks
+again, until the detection lies within `recovery.servo_tolerance_px` of the principal point (and not on the border)
+or `recovery.servo_max_iterations` moves are spent. Before each move the estimated object position is checked like
+any target (`recovery.reachability`): an object seen off the table or out of reach raises `TargetUnreachable`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from recovery.context import RecoveryContext, Sighting
+from recovery.errors import IKFailed, ObjectNotFound
+from recovery.reachability import check_geometry, check_spot
+
+
+def ring_spots(centre_xy_m, radius_m: float, count: int) -> np.ndarray:
+    """(count, 2) spots evenly spaced on a circle around `centre_xy_m`, the first on the side towards the base."""
+    c = np.asarray(centre_xy_m, dtype=float)
+    if count <= 0:
+        return np.zeros((0, 2))
+    start = float(np.arctan2(-c[1], -c[0])) if np.hypot(*c) > 1e-9 else 0.0
+    angles = start + 2.0 * np.pi * np.arange(count) / count
+    return c + radius_m * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def look_from(ctx: RecoveryContext, xy_m, height_m: float, purpose: str) -> Sighting | None:
+    """Move the camera to look straight down over `xy_m` from `height_m` above the table, then look.
+
+    Raises:
+        IKFailed: no view pose there. EnvelopeViolation / DriverError: from the motion.
+    """
+    q = ctx.kinematics.solve_view(np.asarray(xy_m, dtype=float), height_m,
+                                  current_q=ctx.driver.joint_state().positions_rad)
+    ctx.mover.move_to(q, purpose=purpose)
+    return ctx.look(purpose)
+
+
+def find_object(ctx: RecoveryContext, predicted_xy_m) -> tuple[Sighting, bool]:
+    """The bounded search around the predicted spot.
+
+    Args:
+        predicted_xy_m: (2,) where to look first (m); already checked by `recovery.reachability`.
+
+    Returns:
+        (the first sighting, whether it came from the first look).
+
+    Raises:
+        ObjectNotFound: no look of the search showed the object.
+    """
+    cfg = ctx.config
+    centre = np.asarray(predicted_xy_m, dtype=float)
+    seen = look_from(ctx, centre, cfg.view_height_m, "first_look")
+    if seen is not None:
+        return seen, True
+    plan: list[tuple[np.ndarray, float, str]] = []
+    if cfg.search_height_m > cfg.view_height_m + 1e-9:
+        plan.append((centre, cfg.search_height_m, "search_high"))
+    for i, spot in enumerate(ring_spots(centre, cfg.search_ring_radius_m, cfg.search_ring_points)):
+        plan.append((spot, cfg.view_height_m, f"search_ring_{i}"))
+    skipped = []
+    for spot, height, purpose in plan:
+        if height == cfg.view_height_m:
+            if check_geometry(spot, ctx.table, cfg) is not None:
+                skipped.append(purpose)
+                continue
+        try:
+            seen = look_from(ctx, spot, height, purpose)
+        except IKFailed:
+            skipped.append(purpose)
+            continue
+        if seen is not None:
+            return seen, False
+    raise ObjectNotFound(f"the object is not in any of the {ctx.looks} wrist images of the search around "
+                         f"({centre[0]:.3f}, {centre[1]:.3f}) m (first look from {cfg.view_height_m:.2f} m, "
+                         f"higher look from {cfg.search_height_m:.2f} m, {cfg.search_ring_points} ring looks at "
+                         f"{cfg.search_ring_radius_m:.2f} m; skipped as unreachable: {', '.join(skipped) or 'none'})")
+
+
+def centred(ctx: RecoveryContext, sighting: Sighting) -> bool:
+    """The sighting is within the servo tolerance of the principal point, from the view height, not on the border."""
+    cam_z = float(sighting.frame.camera.T_world_cam[2, 3])
+    return (sighting.offset_px <= ctx.config.servo_tolerance_px and not sighting.detection.touches_border
+            and abs(cam_z - ctx.config.view_height_m) < 0.02)
+
+
+def recentre(ctx: RecoveryContext, sighting: Sighting) -> Sighting:
+    """Servo the camera until the object is centred in the wrist image (see the module docstring).
+
+    Returns:
+        the last sighting (centred, or the best after `servo_max_iterations` moves).
+
+    Raises:
+        ObjectNotFound: the object vanished from the image during the servo.
+        TargetUnreachable: the object's estimated position fails the reachability check.
+    """
+    cfg = ctx.config
+    current = sighting
+    for i in range(cfg.servo_max_iterations):
+        if centred(ctx, current):
+            ctx.log.emit("recentre", current.frame.time_s, iteration=i, centred=True, offset_px=current.offset_px,
+                         object_xy_m=current.xy_m)
+            return current
+        check = check_spot(current.xy_m, ctx.kinematics, ctx.table, cfg, ctx.rest_height_m,
+                           current_q=ctx.driver.joint_state().positions_rad)
+        ctx.log.emit("recentre", current.frame.time_s, iteration=i, centred=False, offset_px=current.offset_px,
+                     object_xy_m=current.xy_m, reachable=check.ok, reason=check.reason)
+        if not check.ok:
+            from recovery.errors import TargetUnreachable
+
+            raise TargetUnreachable(check.reason, f"the object seen at ({current.xy_m[0]:.3f}, "
+                                                  f"{current.xy_m[1]:.3f}) m: {check.message}")
+        ctx.mover.move_to(check.view_q, purpose="recentre")
+        nxt = ctx.look("recentre")
+        if nxt is None:
+            raise ObjectNotFound(f"the object left the wrist image while re-centring over ({current.xy_m[0]:.3f}, "
+                                 f"{current.xy_m[1]:.3f}) m (iteration {i + 1})")
+        current = nxt
+    ctx.log.emit("recentre", current.frame.time_s, iteration=cfg.servo_max_iterations, centred=centred(ctx, current),
+                 offset_px=current.offset_px, object_xy_m=current.xy_m)
+    return current
+
+
+__all__ = ["ring_spots", "look_from", "find_object", "centred", "recentre"]
