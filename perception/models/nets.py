@@ -1,0 +1,180 @@
+"""The torch networks: the multimodal model (`default` and `paper` configurations) and the learned baselines B2-B5.
+
+Every network maps model inputs (built by `perception.models.inputs`) to trajectory outputs:
+
+| network | inputs | output |
+| --- | --- | --- |
+| `MultimodalNet` (default) | GCC frames (B, T, D), track (B, 65, 4) | (B, 70, 2) post points, table plane, rel. to the last observed point |
+| `PaperMultimodalNet` | spectrograms (B, 559, 257, 14), relative normalised track (B, 65, 2) | (B, 135, 2) in [0, 1] |
+| `B2DelayCNN` | waveform crop (B, S, 7) | (B, 135, 2) table plane, rel. to the reference point |
+| `B3SocialLite` | track (B, 65, 4) | (B, 70, 2) rel. to the last observed point |
+| `B4SeldLite` | GCC frames | (B, 135, 2) rel. to the reference point |
+| `B5Fusion` | GCC frames, track | (B, 70, 2) rel. to the last observed point |
+
+Table-plane outputs are in units of `perception.models.inputs.XY_SCALE_M` (0.1 m).
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from perception.models.layers import GccAudioEncoder, PaperAudioEncoder, StepDecoder, TrackEncoder
+
+OBS = 65
+POST = 70
+COMPLETE = 135
+
+
+class MultimodalNet(nn.Module):
+    """The default multimodal network: audio encoder, trajectory encoder, fusion, per-step decoder.
+
+    The audio encoder reads GCC-PHAT frames (where each impact came from, and when); the trajectory encoder reads the
+    observed track on the table plane; their summaries are fused by an MLP into one context, and a per-step decoder
+    turns the context and a learned embedding of each of the 70 unseen steps into that step's position. The 65
+    observed points complete the 135-point trajectory as they were observed.
+    """
+
+    def __init__(self, n_lags: int, track_features: int = 4, width: int = 96, fusion: int = 256,
+                 dropout: float = 0.1):
+        super().__init__()
+        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.track = TrackEncoder(track_features)
+        self.fusion = nn.Sequential(nn.Linear(self.audio.out_dim + self.track.out_dim, fusion), nn.ReLU(),
+                                    nn.Dropout(dropout), nn.Linear(fusion, fusion), nn.ReLU())
+        self.decoder = StepDecoder(fusion, POST, dropout=dropout)
+
+    def forward(self, audio: torch.Tensor, track: torch.Tensor) -> torch.Tensor:
+        _, a = self.audio(audio)
+        v = self.track(track)
+        return self.decoder(self.fusion(torch.cat([a, v], dim=-1)))
+
+
+class PaperMultimodalNet(nn.Module):
+    """The authors' multimodal network, layer by layer (shared/facts/paper.md), 1,505,764 parameters.
+
+    Inputs: spectrograms (B, 559, 257, 14) and the relative, min-max normalised observed track (B, 65, 2).
+    Output: (B, 135, 2) normalised relative complete trajectory (sigmoid).
+    """
+
+    def __init__(self):
+        super().__init__()
+        self.audio = PaperAudioEncoder()
+        self.vision_encoder1 = nn.Linear(65, 256)
+        self.vision_encoder2 = nn.Linear(256, 555)
+        self.vision_encoder3 = nn.Linear(2, 128)
+        self.fusion_module1 = nn.Linear(555, 256)
+        self.fusion_module2 = nn.Linear(256, 135)
+        self.traj_predictor1 = nn.Linear(256, 64)
+        self.dropout = nn.Dropout(0.2)
+        self.traj_predictor2 = nn.Linear(64, 16)
+        self.dropout1 = nn.Dropout(0.1)
+        self.traj_predictor3 = nn.Linear(16, 2)
+
+    def forward(self, spec: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        v = torch.relu(self.vision_encoder1(obs.transpose(1, 2)))       # (B, 2, 256)
+        v = torch.relu(self.vision_encoder2(v)).transpose(1, 2)         # (B, 555, 2)
+        v = torch.relu(self.vision_encoder3(v)).transpose(1, 2)         # (B, 128, 555)
+        a = self.audio(spec)                                            # (B, 128, 555)
+        x = torch.cat([a, v], dim=1)                                    # (B, 256, 555)
+        x = self.fusion_module2(torch.relu(self.fusion_module1(x)))     # (B, 256, 135)
+        x = x.transpose(1, 2)                                           # (B, 135, 256)
+        x = self.dropout(torch.relu(self.traj_predictor1(x)))
+        x = self.dropout1(torch.relu(self.traj_predictor2(x)))
+        return torch.sigmoid(self.traj_predictor3(x))                  # (B, 135, 2)
+
+
+class B2DelayCNN(nn.Module):
+    """B2, audio-delay CNN: the 7-channel waveform as a (S, 7) image through three Conv2d layers with kernels
+    (16, 7), (8, 7), (4, 7), each followed by BatchNorm2d and max pooling over time, then an MLP -> (B, 135, 2).
+
+    The channel axis is padded by 3 so that every layer sees all 7 microphones at every position (the kernels span
+    them); pooling acts on time only, so the delays between channels are never pooled away.
+    """
+
+    def __init__(self, n_samples: int, channels: tuple[int, int, int] = (16, 32, 32), pools=(8, 8, 8),
+                 hidden: int = 256, dropout: float = 0.2):
+        super().__init__()
+        layers, c_in, length = [], 1, n_samples
+        for c, k, p in zip(channels, (16, 8, 4), pools):
+            layers += [nn.Conv2d(c_in, c, (k, 7), padding=(k // 2, 3)), nn.BatchNorm2d(c), nn.ReLU(),
+                       nn.MaxPool2d((p, 1))]
+            c_in = c
+            length = (length + 2 * (k // 2) - k + 1) // p
+        self.conv = nn.Sequential(*layers)
+        self.time_pool = nn.AdaptiveAvgPool2d((16, 7))
+        self.mlp = nn.Sequential(nn.Flatten(), nn.Linear(c_in * 16 * 7, hidden), nn.ReLU(), nn.Dropout(dropout),
+                                 nn.Linear(hidden, COMPLETE * 2))
+
+    def forward(self, wave: torch.Tensor) -> torch.Tensor:
+        h = self.time_pool(self.conv(wave[:, None]))
+        return self.mlp(h).view(-1, COMPLETE, 2)
+
+
+class B3SocialLite(nn.Module):
+    """B3, Social-GAN-lite: 2-D points embedded to 64, LSTM encoder (64), LSTM decoder (128) that predicts the step
+    between consecutive positions for the 70 unseen points, recursively from the last observed point.
+
+    Our track features carry 4 numbers per point (the table-plane position relative to the reference point and to
+    the last observed point, `perception.models.inputs.track_features`); the embedding reads all 4.
+    """
+
+    def __init__(self, track_features: int = 4, embed: int = 64, enc_hidden: int = 64, dec_hidden: int = 128):
+        super().__init__()
+        self.embed = nn.Linear(track_features, embed)
+        self.encoder = nn.LSTM(embed, enc_hidden, batch_first=True)
+        self.step_embed = nn.Linear(2, embed)
+        self.init_h = nn.Linear(enc_hidden, dec_hidden)
+        self.decoder = nn.LSTMCell(embed, dec_hidden)
+        self.out = nn.Linear(dec_hidden, 2)
+        self.enc_hidden = enc_hidden
+
+    def encode(self, track: torch.Tensor) -> torch.Tensor:
+        _, (h, _) = self.encoder(torch.relu(self.embed(track)))
+        return h[-1]                                                    # (B, 64)
+
+    def forward(self, track: torch.Tensor) -> torch.Tensor:
+        h_enc = self.encode(track)
+        h = torch.tanh(self.init_h(h_enc))
+        c = torch.zeros_like(h)
+        pos = torch.zeros(track.shape[0], 2, dtype=track.dtype)          # last observed point = origin
+        step = track[:, -1, 2:] - track[:, -2, 2:]                       # last observed step
+        out = []
+        for _ in range(POST):
+            h, c = self.decoder(torch.relu(self.step_embed(step)), (h, c))
+            step = self.out(h)
+            pos = pos + step
+            out.append(pos)
+        return torch.stack(out, dim=1)                                  # (B, 70, 2)
+
+
+class B4SeldLite(nn.Module):
+    """B4, SELDnet-lite: the multimodal model's audio branch alone, straight to the per-step trajectory decoder."""
+
+    def __init__(self, n_lags: int, width: int = 96, dropout: float = 0.1):
+        super().__init__()
+        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.decoder = StepDecoder(self.audio.out_dim, COMPLETE, dropout=dropout)
+
+    def forward(self, audio: torch.Tensor) -> torch.Tensor:
+        _, a = self.audio(audio)
+        return self.decoder(a)                                          # (B, 135, 2)
+
+
+class B5Fusion(nn.Module):
+    """B5: B3's encoder output and B4's GRU output (attention-pooled) fused by one linear layer, reshaped to the
+    70 unseen points."""
+
+    def __init__(self, n_lags: int, track_features: int = 4, width: int = 96, dropout: float = 0.1):
+        super().__init__()
+        self.social = B3SocialLite(track_features)
+        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.fuse = nn.Linear(self.social.enc_hidden + self.audio.out_dim, POST * 2)
+
+    def forward(self, audio: torch.Tensor, track: torch.Tensor) -> torch.Tensor:
+        _, a = self.audio(audio)
+        v = self.social.encode(track)
+        return self.fuse(torch.cat([v, a], dim=-1)).view(-1, POST, 2)
+
+
+def count_parameters(net: nn.Module) -> int:
+    return sum(p.numel() for p in net.parameters())

@@ -1,0 +1,242 @@
+"""The learned models behind `EndPointModel`: the multimodal network and the baselines B2-B5.
+
+One class, `NetworkModel`, wraps each torch network with what turns observations into its inputs and its outputs
+into a `Prediction`; its subclasses (registered as 'multimodal', 'b2', 'b3', 'b4', 'b5') only fix which network, which
+audio representation and which output parameterisation:
+
+| name | audio | track | output |
+| --- | --- | --- | --- |
+| multimodal (`default`) | GCC-PHAT frames | table plane | 70 post points rel. to the last observed point |
+| multimodal (`paper`) | the authors' spectrograms | relative, min-max normalised px | 135 normalised px |
+| b2 | 24 kHz waveform crop | - | 135 points rel. to the reference point |
+| b3 | - | table plane | 70 post points rel. to the last observed point |
+| b4 | GCC-PHAT frames | - | 135 points rel. to the reference point |
+| b5 | GCC-PHAT frames | table plane | 70 post points rel. to the last observed point |
+
+Models that take the observed track as exact (post-point outputs) return the 65 observed points as observed; the
+audio-only models predict all 135. The end location is the last predicted point on the table plane.
+"""
+from __future__ import annotations
+
+import io
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from perception.audio_features import AudioFeatureConfig, audio_features
+from perception.gcc_features import GccConfig
+from perception.models import inputs as mi
+from perception.models import nets
+from perception.models.base import EndPointModel, Prediction, register
+from perception.observation import Calibration, Observation, ObservationError
+from perception.trajectory import TrackNormalizer, from_relative, make_relative
+
+CONFIGS = ("default", "paper")
+END_WEIGHT = 10.0   # the end point's weight in the trajectory loss: the displacement error is measured there
+
+
+class NetworkModel(EndPointModel):
+    """A torch network with its input and output transforms (see the module docstring).
+
+    Args:
+        config: 'default' or 'paper' ('paper' only for 'multimodal').
+        ref_xy: (2,) reference point on the table plane (m): the mean first observed point of the training set.
+        gcc: the GCC-PHAT feature settings.
+        normalizer: the track normaliser ('paper' configuration).
+        net_kwargs: keyword arguments of the network.
+        state_dict: trained weights (None: freshly initialised, seeded by the caller).
+    """
+
+    audio_kind: str | None = "gcc"     # 'gcc', 'wave', 'paper' or None
+    takes_track: bool = True
+    output_kind: str = "post"          # 'post' (rel. to the last observed point), 'complete' (rel. to ref), 'paper'
+
+    def __init__(self, config: str = "default", ref_xy=(0.5, 0.0), gcc: GccConfig | None = None,
+                 normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None):
+        if config not in CONFIGS:
+            raise ValueError(f"config {config!r} is not valid; choose one of {', '.join(CONFIGS)}")
+        if config == "paper" and self.name != "multimodal":
+            raise ValueError(f"the 'paper' configuration exists for 'multimodal' only, not {self.name!r}")
+        self.config = config
+        self.ref_xy = np.asarray(ref_xy, dtype=float).reshape(2)
+        self.gcc = gcc or GccConfig()
+        self.normalizer = normalizer
+        self.net_kwargs = dict(net_kwargs or {})
+        self.training = {}
+        if config == "paper":
+            self.audio_kind, self.output_kind = "paper", "paper"
+            if normalizer is None:
+                raise ValueError("the 'paper' configuration needs the dataset's track normaliser")
+        self.net = self.build_net()
+        if state_dict is not None:
+            self.net.load_state_dict(state_dict)
+        self.net.eval()
+
+    # --- to be fixed by subclasses ------------------------------------------------------------------------------
+    def build_net(self) -> torch.nn.Module:
+        raise NotImplementedError
+
+    # --- inputs -------------------------------------------------------------------------------------------------
+    @property
+    def feature_name(self) -> str | None:
+        """Name of the per-drop audio feature (for the training cache), None for track-only models."""
+        return {"gcc": "gcc", "wave": "wave24k", "paper": "paper-spectrogram", None: None}[self.audio_kind]
+
+    def feature_config(self) -> dict:
+        if self.audio_kind == "paper":
+            return {"paper": AudioFeatureConfig.paper().to_dict(), "dtype": "float16", "version": 1}
+        return {"gcc": self.gcc.to_dict(), "version": 1}
+
+    def audio_feature(self, observation: Observation) -> np.ndarray | None:
+        """One drop's audio input (see the module docstring)."""
+        if self.audio_kind == "gcc":
+            return mi.gcc_input(observation, self.gcc)
+        if self.audio_kind == "wave":
+            return mi.waveform_input(observation, self.gcc)
+        if self.audio_kind == "paper":
+            return audio_features(observation.audio, AudioFeatureConfig.paper()).astype(np.float16)
+        return None
+
+    def make_inputs(self, audio: np.ndarray | None, observed_px: np.ndarray, calibration: Calibration) -> list:
+        """The network's input tensors for a batch: audio (B, ...) features, observed (B, 65, 2) wrist px."""
+        out = []
+        if self.audio_kind is not None:
+            out.append(torch.from_numpy(np.asarray(audio, dtype=np.float32)))
+        if self.takes_track:
+            if self.config == "paper":
+                rel = np.stack([self.normalizer.transform(make_relative(o)) for o in observed_px])
+                out.append(torch.from_numpy(rel.astype(np.float32)))
+            else:
+                out.append(torch.from_numpy(mi.track_features(observed_px, calibration, self.ref_xy)))
+        return out
+
+    # --- outputs ------------------------------------------------------------------------------------------------
+    def targets(self, complete_px: np.ndarray, end_xy_m: np.ndarray, observed_px: np.ndarray,
+                calibration: Calibration) -> torch.Tensor:
+        """Training targets in the network's output space, from truth."""
+        if self.output_kind == "paper":
+            t = np.stack([self.normalizer.transform(make_relative(c)) for c in complete_px])
+        elif self.output_kind == "post":
+            last = mi.table_xy(observed_px[:, -1], calibration)
+            t = (mi.post_targets_xy(complete_px, end_xy_m, calibration) - last[:, None]) / mi.XY_SCALE_M
+        else:
+            t = (mi.complete_targets_xy(complete_px, end_xy_m, calibration) - self.ref_xy) / mi.XY_SCALE_M
+        return torch.from_numpy(t.astype(np.float32))
+
+    def loss(self, output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """'paper': the authors' sum-reduced MSE; otherwise the mean squared error with the end point weighted."""
+        if self.output_kind == "paper":
+            return torch.nn.functional.mse_loss(output, target, reduction="sum")
+        w = torch.ones(output.shape[1])
+        w[-1] = END_WEIGHT
+        return (((output - target) ** 2).sum(-1) * w).mean() / w.mean()
+
+    def decode(self, output: np.ndarray, observed_px: np.ndarray,
+               calibration: Calibration) -> tuple[np.ndarray, np.ndarray]:
+        """Network outputs -> (B, 135, 2) wrist px and (B, 2) end xy (m)."""
+        if self.output_kind == "paper":
+            traj = np.stack([from_relative(self.normalizer.inverse_transform(o), obs[0])
+                             for o, obs in zip(output, observed_px)])
+            return traj, mi.table_xy(traj[:, -1], calibration)
+        if self.output_kind == "post":
+            last = mi.table_xy(observed_px[:, -1], calibration)
+            xy = output * mi.XY_SCALE_M + last[:, None]
+            post_px = calibration.xy_to_wrist_px(xy.reshape(-1, 2)).reshape(xy.shape)
+            return np.concatenate([observed_px, post_px], axis=1), xy[:, -1]
+        xy = output * mi.XY_SCALE_M + self.ref_xy
+        return calibration.xy_to_wrist_px(xy.reshape(-1, 2)).reshape(xy.shape), xy[:, -1]
+
+    # --- EndPointModel ------------------------------------------------------------------------------------------
+    def forward_arrays(self, audio, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
+        self.net.eval()
+        with torch.no_grad():
+            return self.net(*self.make_inputs(audio, observed_px, calibration)).numpy().astype(np.float64)
+
+    def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
+        if not observations:
+            return []
+        for o in observations:
+            if not isinstance(o, Observation):
+                raise ObservationError(f"expected Observations, got {type(o).__name__}")
+        observed = np.stack([o.observed_px for o in observations])
+        audio = np.stack([self.audio_feature(o) for o in observations]) if self.audio_kind else None
+        out = self.forward_arrays(audio, observed, calibration)
+        traj, end = self.decode(out, observed, calibration)
+        return [Prediction(t, e) for t, e in zip(traj, end)]
+
+    def state(self) -> dict[str, Any]:
+        return {"config": self.config, "ref_xy": self.ref_xy.tolist(), "gcc": self.gcc.to_dict(),
+                "normalizer": None if self.normalizer is None else self.normalizer.to_dict(),
+                "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict()}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> "NetworkModel":
+        norm = state.get("normalizer")
+        return cls(state["config"], state["ref_xy"], GccConfig.from_dict(state["gcc"]),
+                   TrackNormalizer.from_dict(norm) if norm else None, state.get("net_kwargs", {}),
+                   state["state_dict"])
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters)"
+
+
+@register
+class MultimodalModel(NetworkModel):
+    name = "multimodal"
+
+    def build_net(self):
+        if self.config == "paper":
+            return nets.PaperMultimodalNet()
+        return nets.MultimodalNet(self.gcc.n_lags, **self.net_kwargs)
+
+
+@register
+class B2Model(NetworkModel):
+    name = "b2"
+    audio_kind = "wave"
+    takes_track = False
+    output_kind = "complete"
+    uses_track = False
+
+    def build_net(self):
+        n = self.gcc.window_samples // mi.B2_DECIMATE
+        return nets.B2DelayCNN(n, **self.net_kwargs)
+
+
+@register
+class B3Model(NetworkModel):
+    name = "b3"
+    audio_kind = None
+    uses_audio = False
+
+    def build_net(self):
+        return nets.B3SocialLite(**self.net_kwargs)
+
+
+@register
+class B4Model(NetworkModel):
+    name = "b4"
+    takes_track = False
+    output_kind = "complete"
+    uses_track = False
+
+    def build_net(self):
+        return nets.B4SeldLite(self.gcc.n_lags, **self.net_kwargs)
+
+
+@register
+class B5Model(NetworkModel):
+    name = "b5"
+
+    def build_net(self):
+        return nets.B5Fusion(self.gcc.n_lags, **self.net_kwargs)
+
+
+NETWORK_MODELS = ("multimodal", "b2", "b3", "b4", "b5")
+
+
+def state_bytes(model: NetworkModel) -> int:
+    buf = io.BytesIO()
+    torch.save(model.net.state_dict(), buf)
+    return buf.tell()

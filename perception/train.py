@@ -1,0 +1,137 @@
+"""Train a model on a dataset's train split (best validation epoch kept) and write its checkpoint.
+
+    python -m perception.train --data data/S --model multimodal --out checkpoints/multimodal.pt
+    python -m perception.train --data data/S --model multimodal --config paper --out paper.pt   # an accelerator job
+    python -m perception.train --data data/S --model b6 --out checkpoints/b6.pt
+
+Models: multimodal (configurations `default`, `paper`), b2, b3, b4, b5 (networks, trained here), b6 (gradient
+boosting, `perception.models.b6.fit`); b1 needs no training. The networks use our recipe by default (Adam, lr 1e-3,
+batch 16, 30 epochs, lr / 5 at epochs 10 and 20; docs/results.md compares it with the paper's); `--recipe paper`
+gives the authors' (lr 1e-4, batch 4); the `paper` configuration always uses the authors' recipe. Seeded. A progress
+bar, one line per epoch, and the epoch log as CSV (`--log`, default next to the checkpoint: NAME.csv). Exit status 2
+with one line on stderr for a user error (missing dataset, unknown model, bad numbers, unwritable output).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+
+TRAINABLE = ("multimodal", "b2", "b3", "b4", "b5", "b6")
+
+
+def _error(msg: str) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return 2
+
+
+def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log_csv: Path | None,
+                  progress: bool = True, log=print):
+    """Train network `name` on `data_dir`'s train split (val for the best epoch); write and return the checkpoint."""
+    import torch
+
+    from perception.checkpoint import save_checkpoint
+    from perception.models.base import MODELS
+    from perception.models.networks import MultimodalModel  # noqa: F401
+    from perception.observation import ObservationDataset
+    from perception.training import TrainData, fit, reference_point
+
+    train_ds = ObservationDataset(data_dir, "train")
+    val_ds = ObservationDataset(data_dir, "val")
+    torch.manual_seed(recipe.seed)
+    observed = train_ds.observed_px()
+    normalizer = train_ds.drops.normalizer if config == "paper" else None
+    model = MODELS[name](config=config, ref_xy=reference_point(observed, train_ds.calibration),
+                         normalizer=normalizer)
+    log(f"{model.describe()}: {len(train_ds)} train / {len(val_ds)} val drops of {data_dir}")
+    train = TrainData.load(train_ds, model, progress)
+    val = TrainData.load(val_ds, model, progress)
+    result = fit(model, train, val, recipe, progress=progress, log_csv=log_csv, log=log)
+    info = {"dataset": str(data_dir), "scenario": train_ds.drops.scenario_name, "n_train": len(train),
+            "n_val": len(val), "recipe": recipe.to_dict(), "best_epoch": result.best_epoch,
+            "best_val_tde_cm": result.best_val_tde_cm, "seconds": result.seconds,
+            "command": "python -m perception.train " + " ".join(shlex.quote(a) for a in sys.argv[1:])}
+    save_checkpoint(out, model, info)
+    log(f"best epoch {result.best_epoch}: validation end error {result.best_val_tde_cm:.2f} cm; "
+        f"{result.seconds / 60:.1f} min; wrote {out}")
+    return model, info
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m perception.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, type=Path, help="dataset folder (its train and val splits are used)")
+    p.add_argument("--model", required=True, help=f"one of {', '.join(TRAINABLE)}")
+    p.add_argument("--config", default="default", help="default or paper (multimodal only)")
+    p.add_argument("--out", required=True, type=Path, help="checkpoint file to write")
+    p.add_argument("--recipe", default="ours", help="ours or paper (networks; the paper configuration: paper)")
+    p.add_argument("--epochs", type=int, default=None, help="override the recipe's epoch count")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
+    p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.model not in TRAINABLE:
+        return _error(f"--model {args.model!r} is not valid; choose one of {', '.join(TRAINABLE)} "
+                      "(b1 needs no training)")
+    if args.config not in ("default", "paper"):
+        return _error(f"--config {args.config!r} is not valid; choose default or paper")
+    if args.config == "paper" and args.model != "multimodal":
+        return _error("--config paper exists for --model multimodal only")
+    if args.recipe not in ("ours", "paper"):
+        return _error(f"--recipe {args.recipe!r} is not valid; choose ours or paper")
+    if args.epochs is not None and args.epochs < 1:
+        return _error(f"--epochs must be at least 1, got {args.epochs}")
+    if args.threads is not None and args.threads < 1:
+        return _error(f"--threads must be at least 1, got {args.threads}")
+    if not args.data.is_dir():
+        return _error(f"--data {args.data}: no such dataset folder")
+    if args.out.exists() and args.out.is_dir():
+        return _error(f"--out {args.out} is a folder; give a checkpoint file name")
+    import dataclasses
+
+    import torch
+
+    from perception.dataset_format import DatasetError
+    from perception.errors import PerceptionError
+    from perception.training import Recipe
+
+    torch.set_num_threads(args.threads or os.cpu_count() or 1)
+    recipe = Recipe.paper(args.seed) if (args.recipe == "paper" or args.config == "paper") else Recipe(seed=args.seed)
+    if args.epochs is not None:
+        recipe = dataclasses.replace(recipe, epochs=args.epochs)
+    log_csv = args.log if args.log is not None else args.out.with_suffix(".csv")
+    t0 = time.perf_counter()
+    try:
+        if args.model == "b6":
+            from perception.checkpoint import save_checkpoint
+            from perception.models import b6
+            from perception.observation import ObservationDataset
+
+            model, info = b6.fit(ObservationDataset(args.data, "train"), ObservationDataset(args.data, "val"),
+                                 config=args.config, seed=args.seed)
+            info = dict(info, dataset=str(args.data), seconds=time.perf_counter() - t0,
+                        command="python -m perception.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+            save_checkpoint(args.out, model, info)
+            print(f"wrote {args.out}")
+        else:
+            train_network(args.data, args.model, args.config, args.out, recipe, log_csv,
+                          progress=not args.no_progress)
+    except (DatasetError, PerceptionError) as exc:
+        return _error(str(exc))
+    except OSError as exc:
+        return _error(f"{exc.filename or ''}: {exc.strerror or exc}")
+    except KeyboardInterrupt:
+        print("interrupted: no checkpoint written (the epoch log so far is kept)", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,192 @@
+"""Training of the learned models: the data arrays of a split, the optimisation loop, the recipe.
+
+`TrainData.load(ds, model)` gathers what one split gives a model: its cached audio features (only from the
+Observations), the observed tracks, and the truth targets. `fit(model, train, val, recipe)` runs Adam with a step
+schedule, keeps the weights of the best validation epoch (mean end-location error), and returns the epoch log.
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from perception.feature_cache import cached_features
+from perception.models.networks import NetworkModel
+from perception.observation import Calibration, ObservationDataset
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Optimisation settings.
+
+    Attributes:
+        epochs: passes over the training split. batch_size: drops per step. lr: Adam's learning rate.
+        milestones: epochs at which the learning rate is divided by `gamma_divisor`.
+        weight_decay: Adam's L2 penalty. grad_clip: gradient-norm clip (0: none). seed: torch and shuffling seed.
+    """
+
+    epochs: int = 30
+    batch_size: int = 16
+    lr: float = 1e-3
+    milestones: tuple[int, ...] = (10, 20)
+    gamma_divisor: float = 5.0
+    weight_decay: float = 1e-5
+    grad_clip: float = 5.0
+    seed: int = 0
+
+    @classmethod
+    def paper(cls, seed: int = 0) -> "Recipe":
+        """The authors' recipe: Adam, lr 1e-4, batch 4, 30 epochs, lr / 5 at epochs 10 and 20."""
+        return cls(epochs=30, batch_size=4, lr=1e-4, milestones=(10, 20), gamma_divisor=5.0, weight_decay=0.0,
+                   grad_clip=0.0, seed=seed)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["milestones"] = list(self.milestones)
+        return d
+
+
+@dataclass
+class TrainData:
+    """One split's arrays for one model.
+
+    Attributes:
+        audio: (n, ...) float16 audio features, or None for track-only models.
+        observed_px: (n, 65, 2). complete_px: (n, 135, 2) truth. end_xy_m: (n, 2) truth.
+        calibration: the split's calibration. seeds: (n,) drop seeds.
+    """
+
+    audio: np.ndarray | None
+    observed_px: np.ndarray
+    complete_px: np.ndarray
+    end_xy_m: np.ndarray
+    calibration: Calibration
+    seeds: np.ndarray
+
+    @classmethod
+    def load(cls, ds: ObservationDataset, model: NetworkModel, progress: bool = True) -> "TrainData":
+        audio = None
+        if model.feature_name is not None:
+            audio = cached_features(ds, model.feature_name, model.feature_config(), model.audio_feature,
+                                    progress=progress)
+        return cls(audio, ds.observed_px(), ds.complete_px(), ds.end_xy_m(), ds.calibration,
+                   np.asarray(ds.seeds))
+
+    def __len__(self) -> int:
+        return len(self.observed_px)
+
+    def subset(self, index: np.ndarray) -> "TrainData":
+        return TrainData(None if self.audio is None else self.audio[index], self.observed_px[index],
+                         self.complete_px[index], self.end_xy_m[index], self.calibration, self.seeds[index])
+
+
+@dataclass
+class FitResult:
+    """What `fit` did: per-epoch log rows, the best epoch (1-based) and its validation error."""
+
+    log: list[dict] = field(default_factory=list)
+    best_epoch: int = 0
+    best_val_tde_cm: float = float("nan")
+    seconds: float = 0.0
+
+
+def reference_point(observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
+    """(2,) mean first observed point on the table plane (m): the model's reference point."""
+    return calibration.wrist_px_to_xy(observed_px[:, 0]).mean(axis=0)
+
+
+def end_errors_cm(model: NetworkModel, data: TrainData, batch_size: int = 64) -> np.ndarray:
+    """(n,) end-location errors (cm) of the model on a split's arrays."""
+    ends = []
+    for i in range(0, len(data), batch_size):
+        sl = slice(i, i + batch_size)
+        audio = None if data.audio is None else data.audio[sl]
+        out = model.forward_arrays(audio, data.observed_px[sl], data.calibration)
+        ends.append(model.decode(out, data.observed_px[sl], data.calibration)[1])
+    if not ends:
+        return np.zeros(0)
+    return 100.0 * np.linalg.norm(np.concatenate(ends) - data.end_xy_m, axis=1)
+
+
+def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Recipe, progress: bool = True,
+        log_csv: Path | None = None, log=print) -> FitResult:
+    """Train `model.net` in place; keep the weights of the best validation epoch (the last epoch without `val`).
+
+    The epoch log (epoch, lr, train_loss, val_tde_cm, seconds) is appended to `log_csv` as each epoch ends, so an
+    interrupted run keeps what it did.
+    """
+    torch.manual_seed(recipe.seed)
+    rng = np.random.default_rng(recipe.seed)
+    net = model.net
+    opt = torch.optim.Adam(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(recipe.milestones),
+                                                 gamma=1.0 / recipe.gamma_divisor)
+    targets = model.targets(train.complete_px, train.end_xy_m, train.observed_px, train.calibration)
+    result = FitResult()
+    best_state = copy.deepcopy(net.state_dict())
+    t_start = time.perf_counter()
+    writer = None
+    if log_csv is not None:
+        log_csv.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(log_csv, "w", newline="")
+        writer = csv.DictWriter(fh, fieldnames=["epoch", "lr", "train_loss", "val_tde_cm", "seconds"])
+        writer.writeheader()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=recipe.epochs * int(np.ceil(len(train) / recipe.batch_size)), unit="step",
+                   desc=f"train {model.name}", leave=True)
+    try:
+        for epoch in range(1, recipe.epochs + 1):
+            t0 = time.perf_counter()
+            net.train()
+            order = rng.permutation(len(train))
+            losses = []
+            lr = opt.param_groups[0]["lr"]
+            for i in range(0, len(order), recipe.batch_size):
+                idx = order[i:i + recipe.batch_size]
+                if len(idx) < 2 and len(order) > 1:      # BatchNorm needs two samples; the last stray one waits
+                    continue
+                audio = None if train.audio is None else train.audio[idx]
+                out = net(*model.make_inputs(audio, train.observed_px[idx], train.calibration))
+                loss = model.loss(out, targets[idx])
+                opt.zero_grad()
+                loss.backward()
+                if recipe.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(net.parameters(), recipe.grad_clip)
+                opt.step()
+                losses.append(float(loss))
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(epoch=epoch, loss=f"{np.mean(losses):.4f}")
+            sched.step()
+            val_tde = float(np.mean(end_errors_cm(model, val))) if val is not None and len(val) else float("nan")
+            row = {"epoch": epoch, "lr": lr, "train_loss": float(np.mean(losses)) if losses else float("nan"),
+                   "val_tde_cm": val_tde, "seconds": time.perf_counter() - t0}
+            result.log.append(row)
+            if writer is not None:
+                writer.writerow(row)
+                fh.flush()
+            if val is None or not np.isfinite(val_tde) or not (val_tde >= result.best_val_tde_cm):
+                result.best_epoch, result.best_val_tde_cm = epoch, val_tde
+                best_state = copy.deepcopy(net.state_dict())
+            if bar is not None:
+                bar.write(f"epoch {epoch:2d}  lr {lr:.1e}  loss {row['train_loss']:.4f}  "
+                          f"val end error {val_tde:.2f} cm  ({row['seconds']:.1f} s)")
+            else:
+                log(f"epoch {epoch:2d}  lr {lr:.1e}  loss {row['train_loss']:.4f}  val end error {val_tde:.2f} cm")
+    finally:
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            fh.close()
+    net.load_state_dict(best_state)
+    net.eval()
+    result.seconds = time.perf_counter() - t_start
+    return result
