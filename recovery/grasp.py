@@ -57,9 +57,10 @@ def edge_yaw_rad(sighting: Sighting, tracker) -> float:
 
 
 def candidate_yaws(edge_yaw: float, current_yaw: float) -> list[float]:
-    """The four grasp yaws edge_yaw + k * pi/2, nearest to `current_yaw` first (rad)."""
-    cands = [edge_yaw + k * np.pi / 2 for k in range(4)]
-    diff = [abs((c - current_yaw + np.pi) % (2 * np.pi) - np.pi) for c in cands]
+    """The two grasp yaws edge_yaw and edge_yaw + pi/2, the one nearer `current_yaw` (modulo pi: the gripper is
+    symmetric, and the IK tries yaw + pi itself) first (rad)."""
+    cands = [edge_yaw, edge_yaw + np.pi / 2]
+    diff = [abs((c - current_yaw + np.pi / 2) % np.pi - np.pi / 2) for c in cands]
     return [float(cands[i]) for i in np.argsort(diff)]
 
 
@@ -80,6 +81,27 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, z: float, yaws: lis
             last = exc
     raise GraspFailed(f"no top-down grasp at ({xy[0]:.3f}, {xy[1]:.3f}, {z:.3f}) m for any of the yaws "
                       f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg: {last}")
+
+
+VERIFY_SAMPLES = 6
+"""Gripper reads after the lift; the grasp is verified when any of them reports "object detected"."""
+VERIFY_PERIOD_S = 0.05
+"""Time between those reads (s): the fingers settle for a moment after the arm stops."""
+
+
+def _settled_gripper_state(ctx: RecoveryContext):
+    """The gripper state after the lift, read up to `VERIFY_SAMPLES` times `VERIFY_PERIOD_S` apart.
+
+    "Object detected" needs the fingers stopped; right after a motion they may still creep for a moment. An object
+    that slipped out lets the fingers close fully, which no read reports as holding.
+    """
+    state = ctx.driver.gripper_state()
+    for _ in range(VERIFY_SAMPLES - 1):
+        if state.holding:
+            break
+        ctx.driver.wait(VERIFY_PERIOD_S)
+        state = ctx.driver.gripper_state()
+    return state
 
 
 def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspResult:
@@ -107,7 +129,7 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
         raise GraspFailed(f"attempt {attempt}: the fingers closed to {1000 * state.width_m:.1f} mm without "
                           f"stalling on the object at ({xy[0]:.3f}, {xy[1]:.3f}) m")
     ctx.mover.move_to(q_lift, purpose="lift")
-    after = ctx.driver.gripper_state()
+    after = _settled_gripper_state(ctx)
     ctx.log.emit("verify", ctx.now_s, attempt=attempt, holding=after.holding, width_m=after.width_m,
                  lifted_m=cfg.lift_height_m)
     if not after.holding:

@@ -1,0 +1,112 @@
+"""The recovery's view of IK and motion: the poses it needs, and moves that are logged.
+
+`Kinematics` answers the two pose questions of the recovery for one robot description: the wrist camera looking
+straight down over a table point from a height (`recovery.ik.solve_view_pose`), and the gripper top-down at a point
+with a yaw (`recovery.ik.solve_grasp_pose`); both raise `IKFailed` with a reason. `Mover` plans a jerk-limited,
+envelope-checked trajectory from the measured state (`recovery.motion.MotionPlanner`), executes it through the
+driver and logs a `move` event; a move the driver stopped early (a contact, a tracking fault) raises `DriverError`.
+Everything arm-specific comes from the robot description.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from recovery.driver import ArmDriver, ExecutionResult
+from recovery.errors import DriverError
+from recovery.events import EventLog
+from recovery.motion import MotionPlanner
+from robots.description import RobotDescription
+from robots.kinematics import arm_kinematics, yaw_of_downward_frame
+
+
+class Kinematics:
+    """The recovery's pose questions for one robot (see the module docstring).
+
+    Args:
+        robot: the robot description.
+        envelope: the safety envelope every IK answer must pass (default: the robot's default envelope).
+    """
+
+    def __init__(self, robot: RobotDescription, envelope=None):
+        from recovery.envelope import SafetyEnvelope
+
+        self.robot = robot
+        self.envelope = envelope or SafetyEnvelope(robot)
+        self._kin = arm_kinematics(robot)
+
+    def solve_view(self, xy_m, height_m: float, yaw_rad: float | None = None, current_q=None) -> np.ndarray:
+        """(7,) joints that put the wrist camera `height_m` above the table over `xy_m`, looking straight down.
+
+        Raises:
+            IKFailed: no such configuration within the joint limits (the reason says why).
+        """
+        from recovery.ik import solve_view_pose
+
+        return _q_of(solve_view_pose(self.robot, np.asarray(xy_m, dtype=float), float(height_m), yaw_rad=yaw_rad,
+                                     current_q=current_q, envelope=self.envelope))
+
+    def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None) -> np.ndarray:
+        """(7,) joints that put the grasp frame at `xyz_m`, approaching straight down, fingers closing along yaw.
+
+        Raises:
+            IKFailed: no such configuration within the joint limits.
+        """
+        from recovery.ik import solve_grasp_pose
+
+        return _q_of(solve_grasp_pose(self.robot, np.asarray(xyz_m, dtype=float), yaw_rad=yaw_rad,
+                                      current_q=current_q, envelope=self.envelope))
+
+    def frame_xy_m(self, q, frame: str) -> np.ndarray:
+        """(2,) world xy of a frame at joints `q` (m)."""
+        return self._kin.frame_pose(np.asarray(q, dtype=float), frame)[:2, 3].copy()
+
+    def grasp_yaw(self, q) -> float:
+        """Yaw (rad) of the grasp frame's closing axis at joints `q`."""
+        return yaw_of_downward_frame(self._kin.frame_pose(np.asarray(q, dtype=float), self.robot.grasp_frame)[:3, :3])
+
+
+def _q_of(solution) -> np.ndarray:
+    """The (7,) joints of an IK answer (an array, or an object with `.q`)."""
+    return np.asarray(getattr(solution, "q", solution), dtype=float).reshape(7)
+
+
+class Mover:
+    """Plans and executes joint motions on a driver, logging each as a `move` event.
+
+    Args:
+        driver: the connected arm driver.
+        planner: the motion planner (default: `MotionPlanner(driver.robot, driver.envelope)`).
+        log: where `move` events go (set by the state machine), or None.
+
+    Attributes:
+        moves: motions executed. moving_s: driver time spent in them (s).
+    """
+
+    def __init__(self, driver: ArmDriver, planner: MotionPlanner | None = None, log: EventLog | None = None):
+        self.driver = driver
+        self.planner = planner or MotionPlanner(driver.robot, driver.envelope)
+        self.log = log
+        self.moves = 0
+        self.moving_s = 0.0
+
+    def move_to(self, q_target, purpose: str = "") -> ExecutionResult:
+        """Move to `q_target` (7,) rad from the measured state.
+
+        Raises:
+            EnvelopeViolation: the planned motion leaves the envelope (nothing moved).
+            DriverError: planning failed, or the driver stopped the motion early.
+        """
+        result = self.planner.move_to(self.driver, np.asarray(q_target, dtype=float))
+        self.moves += 1
+        self.moving_s += result.duration_s
+        if self.log is not None:
+            self.log.emit("move", result.final_state.time_s, purpose=purpose, duration_s=result.duration_s,
+                          completed=result.completed, max_tracking_error_rad=result.max_tracking_error_rad)
+        if not result.completed:
+            raise DriverError(f"the {purpose or 'move'} motion was stopped after {result.duration_s:.3f} s "
+                              f"(tracking error {result.max_tracking_error_rad:.4f} rad, or a contact with the "
+                              "table)")
+        return result
+
+
+__all__ = ["Kinematics", "Mover"]
