@@ -161,7 +161,7 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
                 if recipe.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(net.parameters(), recipe.grad_clip)
                 opt.step()
-                losses.append(float(loss))
+                losses.append(loss.item())
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(epoch=epoch, loss=f"{np.mean(losses):.4f}")

@@ -112,6 +112,7 @@ class PaperAudioEncoder(nn.Module):
     BiGRU(64) -> Linear 128->64 -> tanh -> BiGRU(64) -> tanh.
     """
 
+    INPUT_SHAPE = (559, 257, 14)
     SPEC = ((1, (5, 5, 14), (1, 1, 3), (1, 8, 1), (1, 4, 1)),
             (64, (5, 5, 7), (1, 1, 2), (1, 8, 1), (1, 4, 1)),
             (64, (3, 3, 5), (1, 1, 1), (1, 4, 1), (1, 2, 1)),
@@ -129,10 +130,10 @@ class PaperAudioEncoder(nn.Module):
         self.gru2 = _PaperBiGRU()
 
     def forward(self, spec: torch.Tensor) -> torch.Tensor:
-        h = self.conv(spec[:, None])                    # (B, 64, T', 1, 1) at the authors' input shape
-        if h.shape[3] != 1 or h.shape[4] != 1:
-            raise ValueError(f"paper audio branch: input {tuple(spec.shape[1:])} leaves a (frequency, channel) "
-                             f"extent {tuple(h.shape[3:])} after the convolutions; it needs (559, 257, 14)")
+        if tuple(spec.shape[1:]) != self.INPUT_SHAPE:
+            raise ValueError(f"paper audio branch: input {tuple(spec.shape[1:])}, it needs (B, 559, 257, 14) "
+                             "spectrograms (perception.audio_features, kind 'paper')")
+        h = self.conv(spec[:, None])                    # (B, 64, 555, 1, 1)
         x = h[..., 0, 0].permute(2, 0, 1)               # (T', B, 64)
         x = torch.tanh(self.ln(self.gru1(x)))
         x = torch.tanh(self.gru2(x))

@@ -1,0 +1,77 @@
+"""The predictor the recovery stack uses: where will the dropped object end?
+
+    from perception.predictor import Predictor
+    p = Predictor.load()                               # the shipped multimodal checkpoint
+    p = Predictor.load("b6")                           # another shipped model, by name ('b1' needs no checkpoint)
+    p = Predictor.load("checkpoints/multimodal.pt")    # any checkpoint file
+    pred = p.predict(audio, observed_px, calibration)
+    pred.trajectory_px                                 # (135, 2) wrist px at the release pose
+    pred.end_xy_m                                      # (2,) world xy on the table (m)
+
+Inputs are checked at the boundary: audio (7, N) float full-scale at 48 kHz, finite; observed_px (65, 2) finite wrist
+px; calibration a `perception.observation.Calibration`. A bad input raises `ObservationError` naming the problem; a
+missing, damaged or foreign checkpoint raises `CheckpointError`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from perception.checkpoint import CheckpointError, checkpoints_dir, load_checkpoint, shipped_checkpoint
+from perception.models.base import EndPointModel, Prediction
+from perception.observation import SAMPLE_RATE_HZ, Calibration, Observation, ObservationError
+
+DEFAULT_MODEL = "multimodal"
+
+
+class Predictor:
+    """A loaded end-location model behind a checked API.
+
+    Attributes:
+        model: the `EndPointModel`. name: its registry name. source: where it was loaded from.
+    """
+
+    def __init__(self, model: EndPointModel, source: str):
+        self.model = model
+        self.name = model.name
+        self.source = source
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "Predictor":
+        """The shipped multimodal model (None), a shipped model by name, or a checkpoint file.
+
+        Raises:
+            CheckpointError: no such file or shipped model, or a damaged / foreign checkpoint.
+        """
+        from perception.models import load_all
+
+        if path is None:
+            path = DEFAULT_MODEL
+        text = str(path)
+        models = load_all()
+        if text in models and not Path(text).exists():
+            if text == "b1":
+                return cls(models["b1"](), "b1 (no checkpoint)")
+            file = shipped_checkpoint(text)
+            return cls(load_checkpoint(file), str(file))
+        file = Path(path)
+        if not file.is_file():
+            shipped = ", ".join(sorted(p.stem for p in checkpoints_dir().glob("*.pt")))
+            raise CheckpointError(f"{file}: no such checkpoint file; give a .pt path or a shipped model name "
+                                  f"({shipped}, b1)")
+        return cls(load_checkpoint(file), str(file))
+
+    def predict(self, audio, observed_px, calibration: Calibration, sample_rate: int = SAMPLE_RATE_HZ) -> Prediction:
+        """The predicted complete trajectory (135, 2) wrist px and end location (2,) world m of one drop."""
+        if not isinstance(calibration, Calibration):
+            raise ObservationError(f"calibration must be a perception.observation.Calibration, got "
+                                   f"{type(calibration).__name__}")
+        obs = Observation(np.asarray(audio), np.asarray(observed_px), sample_rate)
+        pred = self.model.predict(obs, calibration)
+        if not (np.all(np.isfinite(pred.trajectory_px)) and np.all(np.isfinite(pred.end_xy_m))):
+            raise ObservationError(f"{self.name} gave a non-finite prediction for this input")
+        return pred
+
+    def __repr__(self) -> str:
+        return f"Predictor({self.model.describe()}, from {self.source})"

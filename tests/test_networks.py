@@ -1,0 +1,231 @@
+"""The learned models: GCC-PHAT features against geometry, the authors' network's shapes and size, training,
+checkpoints, the predictor's checked boundary, fine-tuning."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from perception.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from perception.gcc_features import PAIRS, GccConfig, gcc_features
+from perception.models import nets
+from perception.models.networks import NETWORK_MODELS, MultimodalModel
+from perception.observation import Observation, ObservationDataset, ObservationError
+from perception.predictor import Predictor
+from perception.training import Recipe, TrainData, end_errors_cm, fit, reference_point
+
+FS = 48000
+SPEED_OF_SOUND = 343.0
+
+
+def _impact_clip(delays_samples, onset: int = 40000, n: int = 144000, seed: int = 0) -> np.ndarray:
+    """A decaying noise burst reaching channel c `delays_samples[c]` samples after `onset`, with faint noise."""
+    rng = np.random.default_rng(seed)
+    burst = rng.normal(size=2400) * np.exp(-np.arange(2400) / 400.0)
+    x = rng.normal(scale=1e-4, size=(7, n))
+    for c, d in enumerate(delays_samples):
+        x[c, onset + d:onset + d + len(burst)] += burst
+    return x.astype(np.float32)
+
+
+def test_gcc_lags_match_the_array_geometry():
+    """A far source in the table plane: each pair's GCC-PHAT peak is at the geometric delay (to a sample)."""
+    from sim.audio.config import MicArrayConfig
+    from sim.audio.mic_array import mic_positions_m
+
+    mics = mic_positions_m(MicArrayConfig())
+    for azimuth_deg in (20.0, 135.0, 250.0):
+        u = np.array([np.cos(np.radians(azimuth_deg)), np.sin(np.radians(azimuth_deg)), 0.0])  # towards the source
+        arrival = -(mics @ u) / SPEED_OF_SOUND * FS           # samples, relative
+        delays = np.round(arrival - arrival.min()).astype(int)
+        f = gcc_features(_impact_clip(delays))
+        cfg = GccConfig()
+        gcc = f[:, :len(PAIRS) * cfg.n_lags].reshape(cfg.n_frames, len(PAIRS), cfg.n_lags)
+        k = int(np.argmax(f[:, len(PAIRS) * cfg.n_lags:].mean(axis=1)))   # the loudest frame
+        for p, (i, j) in enumerate(PAIRS):
+            lag = int(np.argmax(gcc[k, p])) - cfg.max_lag
+            assert lag == delays[i] - delays[j], (azimuth_deg, i, j)
+
+
+def test_gcc_features_do_not_depend_on_the_recording_lead():
+    """The audio starts a random time before the release: the onset-aligned features must not move with it."""
+    a = _impact_clip([0, 3, 5, 2, 0, 1, 4], onset=30000)
+    b = _impact_clip([0, 3, 5, 2, 0, 1, 4], onset=30000 + 4800)      # 100 ms more lead
+    fa, fb = gcc_features(a), gcc_features(b)
+    gcc_cols = len(PAIRS) * GccConfig().n_lags
+    np.testing.assert_allclose(fa[:, :gcc_cols], fb[:, :gcc_cols], atol=2e-2)
+    active = fa[:, gcc_cols:].mean(axis=1) > 1.0
+    assert active.sum() >= 3
+    np.testing.assert_allclose(fa[active, gcc_cols:], fb[active, gcc_cols:], atol=0.1)
+
+
+def test_paper_network_has_the_authors_shapes_and_size():
+    net = nets.PaperMultimodalNet().eval()
+    assert nets.count_parameters(net) == 1_505_764
+    spec = torch.zeros(1, 559, 257, 14)
+    with torch.no_grad():
+        a = net.audio(spec)
+        out = net(spec, torch.zeros(1, 65, 2))
+    assert tuple(a.shape) == (1, 128, 555)
+    assert tuple(out.shape) == (1, 135, 2)
+    assert float(out.min()) >= 0.0 and float(out.max()) <= 1.0
+    with pytest.raises(ValueError, match="559, 257, 14"):
+        with torch.no_grad():
+            net.audio(torch.zeros(1, 559, 129, 14))
+
+
+@pytest.mark.slow
+def test_paper_configuration_trains_a_few_steps(tiny_dataset, tmp_path):
+    """The `paper` configuration on its own features: two optimisation steps change the weights, loss finite."""
+    ds = ObservationDataset(tiny_dataset, "train")
+    model = MultimodalModel("paper", reference_point(ds.observed_px(), ds.calibration),
+                            normalizer=ds.drops.normalizer)
+    data = TrainData.load(ds, model, progress=False).subset(np.arange(2))
+    assert data.audio.shape == (2, 559, 257, 14)
+    before = [p.detach().clone() for p in model.net.parameters()]
+    res = fit(model, data, None, Recipe(epochs=1, batch_size=2, lr=1e-4), progress=False)
+    assert np.isfinite(res.log[0]["train_loss"])
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.net.parameters()))
+
+
+@pytest.mark.parametrize("name", NETWORK_MODELS)
+def test_every_network_trains_saves_and_reloads(name, tiny_dataset, tmp_path):
+    """A seeded tiny training gives a finite loss, the best-epoch weights, and a checkpoint that reloads to the
+    same predictions; training again with the same seed gives the same weights."""
+    from perception.models.base import MODELS
+
+    train_ds, val_ds = ObservationDataset(tiny_dataset, "train"), ObservationDataset(tiny_dataset, "val")
+    recipe = Recipe(epochs=2, batch_size=4, seed=3)
+
+    def train_once():
+        torch.manual_seed(recipe.seed)
+        model = MODELS[name](ref_xy=reference_point(train_ds.observed_px(), train_ds.calibration))
+        train, val = TrainData.load(train_ds, model, False), TrainData.load(val_ds, model, False)
+        result = fit(model, train, val, recipe, progress=False)
+        return model, result, val
+
+    model, result, val = train_once()
+    assert len(result.log) == 2 and all(np.isfinite(r["train_loss"]) for r in result.log)
+    assert result.best_val_tde_cm == min(r["val_tde_cm"] for r in result.log)
+    assert result.best_val_tde_cm == pytest.approx(float(np.mean(end_errors_cm(model, val))), rel=1e-5)
+    path = save_checkpoint(tmp_path / f"{name}.pt", model, {"seed": recipe.seed})
+    loaded = load_checkpoint(path)
+    test = ObservationDataset(tiny_dataset, "test")
+    obs = [test.observation(i) for i in range(len(test))]
+    a, b = model.predict_batch(obs, test.calibration), loaded.predict_batch(obs, test.calibration)
+    for pa, pb in zip(a, b):
+        np.testing.assert_allclose(pa.trajectory_px, pb.trajectory_px, atol=1e-9)
+        np.testing.assert_allclose(pa.end_xy_m, pb.end_xy_m, atol=1e-12)
+        assert pa.trajectory_px.shape == (135, 2)
+        # the end location is the last trajectory point on the table plane
+        np.testing.assert_allclose(test.calibration.wrist_px_to_xy(pa.trajectory_px[-1:])[0], pa.end_xy_m,
+                                   atol=1e-6)
+    again, _, _ = train_once()
+    for p, q in zip(model.net.state_dict().values(), again.net.state_dict().values()):
+        assert torch.equal(p, q)
+
+
+def test_models_that_take_the_track_as_exact_return_it(tiny_dataset):
+    ds = ObservationDataset(tiny_dataset, "test")
+    model = MultimodalModel(ref_xy=(0.5, 0.0))
+    pred = model.predict(ds.observation(0), ds.calibration)
+    np.testing.assert_array_equal(pred.trajectory_px[:65], ds.observation(0).observed_px)
+
+
+def test_bad_checkpoints_fail_with_one_clear_error(tmp_path):
+    model = MultimodalModel(ref_xy=(0.5, 0.0))
+    good = save_checkpoint(tmp_path / "good.pt", model)
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        read_checkpoint(tmp_path / "missing.pt")
+    trunc = tmp_path / "trunc.pt"
+    trunc.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated or not a torch file"):
+        load_checkpoint(trunc)
+    text = tmp_path / "notes.pt"
+    text.write_text("hello")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(text)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(CheckpointError, match="not a dropfind checkpoint"):
+        load_checkpoint(foreign)
+    payload = read_checkpoint(good)
+    payload["model"] = "b9"
+    unknown = tmp_path / "unknown.pt"
+    torch.save(payload, unknown)
+    with pytest.raises(CheckpointError, match="unknown model 'b9'; models are"):
+        load_checkpoint(unknown)
+    payload = read_checkpoint(good)
+    payload["state"]["state_dict"] = {"bogus": torch.zeros(1)}
+    broken = tmp_path / "broken.pt"
+    torch.save(payload, broken)
+    with pytest.raises(CheckpointError, match="does not load"):
+        load_checkpoint(broken)
+    with pytest.raises(CheckpointError, match="expected 'b3'"):
+        load_checkpoint(good, expect_model="b3")
+
+
+def test_predictor_checks_its_inputs(tiny_dataset, tmp_path):
+    ds = ObservationDataset(tiny_dataset, "test")
+    path = save_checkpoint(tmp_path / "m.pt", MultimodalModel(ref_xy=(0.5, 0.0)))
+    p = Predictor.load(path)
+    obs = ds.observation(0)
+    pred = p.predict(obs.audio, obs.observed_px, ds.calibration)
+    assert pred.trajectory_px.shape == (135, 2) and pred.end_xy_m.shape == (2,)
+    with pytest.raises(ObservationError, match=r"audio must be \(7, samples\)"):
+        p.predict(obs.audio[:6], obs.observed_px, ds.calibration)
+    bad = obs.audio.copy()
+    bad[3, 100] = np.nan
+    with pytest.raises(ObservationError, match="1 NaN or infinite samples"):
+        p.predict(bad, obs.observed_px, ds.calibration)
+    with pytest.raises(ObservationError, match=r"observed_px must be \(65, 2\)"):
+        p.predict(obs.audio, obs.observed_px[:60], ds.calibration)
+    track = obs.observed_px.copy()
+    track[10] = np.nan
+    with pytest.raises(ObservationError, match="NaN or infinite rows"):
+        p.predict(obs.audio, track, ds.calibration)
+    with pytest.raises(ObservationError, match="sample_rate 44100"):
+        p.predict(obs.audio, obs.observed_px, ds.calibration, sample_rate=44100)
+    with pytest.raises(ObservationError, match="calibration must be"):
+        p.predict(obs.audio, obs.observed_px, {"K": 1})
+    with pytest.raises(CheckpointError, match="no such checkpoint file"):
+        Predictor.load(tmp_path / "nope.pt")
+
+
+def _run(module: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=600)
+
+
+def test_train_cli_user_errors_exit_2(tiny_dataset, tmp_path):
+    for args, msg in ((["--model", "b9"], "--model 'b9' is not valid"),
+                      (["--model", "b3", "--config", "paper"], "--config paper exists for --model multimodal only"),
+                      (["--model", "b3", "--epochs", "0"], "--epochs must be at least 1")):
+        r = _run("perception.train", "--data", str(tiny_dataset), "--out", str(tmp_path / "x.pt"), *args)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    r = _run("perception.train", "--data", str(tmp_path / "none"), "--model", "b3", "--out", str(tmp_path / "x.pt"))
+    assert r.returncode == 2 and "no such dataset folder" in r.stderr
+
+
+def test_train_and_finetune_clis(tiny_dataset, tmp_path):
+    ckpt = tmp_path / "b3.pt"
+    r = _run("perception.train", "--data", str(tiny_dataset), "--model", "b3", "--out", str(ckpt), "--epochs", "2",
+             "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert ckpt.is_file() and ckpt.with_suffix(".csv").read_text().count("\n") == 3   # header + 2 epochs
+    report = tmp_path / "ft.json"
+    r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(ckpt), "--folds", "2",
+             "--report", str(report), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    rep = json.loads(report.read_text())
+    assert rep["zero_shot"]["n"] == rep["fine_tuned"]["n"] == 10
+    assert rep["zero_shot"]["tde_cm_mean"] != rep["fine_tuned"]["tde_cm_mean"]
+    r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(tmp_path / "none.pt"))
+    assert r.returncode == 2 and "no such checkpoint file" in r.stderr
