@@ -52,7 +52,10 @@ class IKFailed(RecoveryError):
         self.reason = reason
 
 
-IK_REASONS = ("out_of_reach", "joint_limits", "did_not_converge", "invalid_target")
+IK_REASONS = ("out_of_reach", "joint_limits", "keep_out", "did_not_converge", "invalid_target")
+"""out_of_reach: no configuration reaches the pose even ignoring joint limits; joint_limits: only configurations
+beyond the limits do; keep_out: every solution found puts the arm into the table keep-out or out of the workspace;
+did_not_converge: the solver stalled; invalid_target: a NaN or malformed target."""
 
 
 class TargetUnreachable(RecoveryError):

@@ -71,6 +71,7 @@ class PyBulletDriver(ArmDriver):
         if self.world.client is None:
             raise DriverError("the world is closed; build a new DropWorld")
         self.arm.command_positions(self.arm.joint_positions())
+        self.arm.couple_fingers(True)
         self.connected = True
         self.table_contact_steps = 0
         self.steps = 0

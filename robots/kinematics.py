@@ -211,13 +211,14 @@ class ArmKinematics:
     def solve(self, frame: str, R_target: np.ndarray, p_target_m: np.ndarray, seeds: Sequence[np.ndarray],
               max_iters: int = 200, damping: float = 1e-6, max_step_rad: float = 0.5,
               position_tol_m: float = POSITION_TOL_M, angle_tol_rad: float = ANGLE_TOL_RAD,
-              respect_limits: bool = True) -> tuple[IKSolution | None, IKSolution]:
+              respect_limits: bool = True, free_yaw: bool = False) -> tuple[IKSolution | None, IKSolution]:
         """Damped-least-squares IK of `frame` to the pose (R_target, p_target_m) from each seed in turn.
 
         Each iteration solves for the joint step that removes the 6-D pose error (Pinocchio's log6 in the frame,
         with the Jacobian of the log), damped by `damping`, its largest component capped at `max_step_rad`; with
         `respect_limits` the limited joints are clipped to the description's limits (with margin) after each step,
-        and the seed is clipped first.
+        and the seed is clipped first. With `free_yaw` the rotation about the frame's own z axis is left free
+        (a 5-D task: position and the direction of z); the angle error is then the angle between the z axes.
 
         Args:
             frame: the frame to place (a URDF link or added frame).
@@ -235,7 +236,7 @@ class ArmKinematics:
         for k, seed in enumerate(seeds):
             seed = np.asarray(seed, dtype=float).reshape(7)
             q_pin, pos_err, ang_err = self._solve_one(fid, target, seed, max_iters, damping, max_step_rad,
-                                                      position_tol_m, angle_tol_rad, respect_limits)
+                                                      position_tol_m, angle_tol_rad, respect_limits, free_yaw)
             q = wrap_near(self.from_pin(q_pin), seed, self.continuous)
             sol = IKSolution(q, pos_err, ang_err, pos_err < position_tol_m and ang_err < angle_tol_rad, k)
             if sol.converged:
@@ -248,7 +249,10 @@ class ArmKinematics:
 
     def _solve_one(self, fid: int, target: pin.SE3, seed: np.ndarray, max_iters: int, damping: float,
                    max_step_rad: float, position_tol_m: float, angle_tol_rad: float,
-                   respect_limits: bool) -> tuple[np.ndarray, float, float]:
+                   respect_limits: bool, free_yaw: bool = False) -> tuple[np.ndarray, float, float]:
+        if free_yaw:
+            return self._solve_one_free_yaw(fid, target, seed, max_iters, damping, max_step_rad, position_tol_m,
+                                            angle_tol_rad, respect_limits)
         model, data = self.model, self.data
         lo, hi, iq_limited = self._lo, self._hi, self._iq_limited
         if respect_limits:
@@ -277,6 +281,49 @@ class ArmKinematics:
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacement(model, data, fid)
         pos_err, ang_err = _pose_error(data.oMf[fid], target)
+        return q, pos_err, ang_err
+
+    def _solve_one_free_yaw(self, fid: int, target: pin.SE3, seed: np.ndarray, max_iters: int, damping: float,
+                            max_step_rad: float, position_tol_m: float, angle_tol_rad: float,
+                            respect_limits: bool) -> tuple[np.ndarray, float, float]:
+        """As `_solve_one` with the log6 error's rotation about the frame's z axis (row 5) and its Jacobian row
+        dropped."""
+        model, data = self.model, self.data
+        lo, hi, iq_limited = self._lo, self._hi, self._iq_limited
+        if respect_limits:
+            seed = np.clip(seed, self.robot.lower_limits_rad, self.robot.upper_limits_rad)
+        q = self.to_pin(seed)
+        v = np.zeros(model.nv)
+        eye5 = np.eye(5)
+        z_target = target.rotation[:, 2]
+
+        def errors() -> tuple[float, float]:
+            M = data.oMf[fid]
+            pos = float(np.linalg.norm(M.translation - target.translation))
+            ang = float(np.arccos(np.clip(M.rotation[:, 2] @ z_target, -1.0, 1.0)))
+            return pos, ang
+
+        for _ in range(max_iters):
+            pin.forwardKinematics(model, data, q)
+            pin.updateFramePlacement(model, data, fid)
+            pos_err, ang_err = errors()
+            if pos_err < position_tol_m and ang_err < angle_tol_rad:
+                return q, pos_err, ang_err
+            iMd = data.oMf[fid].actInv(target)
+            err = pin.log6(iMd).vector[:5]
+            J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)[:, self.v_index]
+            J = (-pin.Jlog6(iMd.inverse()) @ J)[:5]
+            dq = -J.T @ np.linalg.solve(J @ J.T + damping * eye5, err)
+            step = np.max(np.abs(dq))
+            if step > max_step_rad:
+                dq *= max_step_rad / step
+            v[self.v_index] = dq
+            q = pin.integrate(model, q, v)
+            if respect_limits:
+                q[iq_limited] = np.clip(q[iq_limited], lo, hi)
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacement(model, data, fid)
+        pos_err, ang_err = errors()
         return q, pos_err, ang_err
 
     def reach_bound_m(self, frame: str) -> tuple[np.ndarray, float]:

@@ -18,6 +18,8 @@ from sim.bullet import pb
 
 DEFAULT_FINGER_FORCE_N = 50.0
 """Finger motor force cap (N per finger): a few tens of newtons, inside the 2F-85's 20-235 N grip force range."""
+FINGER_COUPLING_FORCE_N = 500.0
+"""Force cap of the gear constraint that couples the two fingers (N): stiff next to the finger motors."""
 PAD_LATERAL_FRICTION = 1.0
 """Lateral friction of the finger links (pads): about 1, common practice for grasping by contact in Bullet."""
 ARM_LATERAL_FRICTION = 0.8
@@ -90,6 +92,7 @@ class SimulatedArm:
         for link in range(-1, c.getNumJoints(self.body_id)):
             friction = PAD_LATERAL_FRICTION if link in finger_set else ARM_LATERAL_FRICTION
             c.changeDynamics(self.body_id, link, restitution=ARM_RESTITUTION, lateralFriction=friction)
+        self.finger_coupling: int | None = None
         self._added: dict[str, AddedFrame] = {f.name: f for f in robot.added_frames}
         for f in robot.added_frames:
             if f.parent not in self.link_index:
@@ -99,6 +102,25 @@ class SimulatedArm:
         self.check_finger_force(self.finger_force_n)
         self._finger_target_m = float(robot.finger_open_m)
         self._q_target = np.zeros(7)
+
+    def couple_fingers(self, coupled: bool = True) -> None:
+        """Make the two fingers move as one linkage (as the real grippers' do), or release them.
+
+        A gear constraint keeps q_a = q_b, so a closing gripper centres the object between its pads instead of one
+        finger pushing it across. It is a mechanism model, not a grasp: the object is held by contact and friction.
+        The drop itself runs uncoupled (fingers snap open; the datasets were made so), and the driver couples the
+        fingers when it takes over the arm.
+        """
+        c = self.client
+        if coupled and self.finger_coupling is None and len(self.finger_joints) == 2:
+            self.finger_coupling = c.createConstraint(self.body_id, self.finger_joints[0], self.body_id,
+                                                      self.finger_joints[1], jointType=pb.JOINT_GEAR,
+                                                      jointAxis=[1, 0, 0], parentFramePosition=[0, 0, 0],
+                                                      childFramePosition=[0, 0, 0])
+            c.changeConstraint(self.finger_coupling, gearRatio=-1.0, maxForce=FINGER_COUPLING_FORCE_N, erp=0.2)
+        elif not coupled and self.finger_coupling is not None:
+            c.removeConstraint(self.finger_coupling)
+            self.finger_coupling = None
 
     # --- commands -----------------------------------------------------------------------------------------------
     def reset_configuration(self, q: np.ndarray, fingers_m: float) -> None:

@@ -222,6 +222,7 @@ class DropWorld:
         """
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.arm.couple_fingers(False)   # the drop runs with free fingers, as in a fresh world
         self.client.restoreState(self._initial_state)
         rng_release, self.audio_rng = drop_seeds(int(seed))
         self.seed = int(seed)
