@@ -18,7 +18,6 @@ from recovery.driver import ArmDriver, ExecutionResult, JointState, JointTraject
 from recovery.envelope import SafetyEnvelope
 from recovery.errors import DriverError
 from robots.description import RobotDescription
-from robots.kinematics import wrap_near
 
 DEFAULT_CONTROL_DT_S = 1e-3
 """Control period (s): the simulated world's physics step."""
@@ -99,7 +98,8 @@ class MotionPlanner:
         v0 = np.zeros(7) if start_velocity is None else self._vector(start_velocity, "start_velocity")
         a0 = np.zeros(7) if start_acceleration is None else self._vector(start_acceleration, "start_acceleration")
         if unwrap_continuous:
-            q1 = wrap_near(q1, q0, self.robot.continuous)
+            turns = np.where(self.robot.continuous, np.round((q0 - q1) / (2.0 * np.pi)), 0.0)
+            q1 = np.where(turns != 0.0, q1 + 2.0 * np.pi * turns, q1)   # whole turns only: unchanged if none
         if check:
             self.envelope.check_target(q1)
         inp = InputParameter(7)
