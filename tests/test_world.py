@@ -190,3 +190,100 @@ def test_release_needs_a_successful_prepare_release():
             world.prepare_release(np.random.default_rng(0))
         with pytest.raises(RuntimeError, match="prepare_release"):
             world.release()
+
+
+def test_reset_reproduces_a_fresh_worlds_drop_in_the_same_client(cube):
+    """reset(seed) restores the saved physics state: the drop equals a fresh world's bitwise, even after the arm
+    has moved by its motors and another seed ran."""
+    reference = simulate_drop(cube, seed=4, cameras=(), audio=False)
+
+    def drop(world, seed):
+        world.reset(seed)
+        world.release()
+        pos = [world.object_state().position_m]
+        for _ in range(len(reference.t_s) - 1):
+            if not world.at_rest:                 # as sim.drop does: no steps once the object is at rest
+                world.step()
+            pos.append(world.object_state().position_m)
+        return np.array(pos)
+
+    with DropWorld(cube) as world:
+        client = world.client
+        assert np.array_equal(drop(world, 4), reference.position_m)
+        world.arm.command_positions(world.robot.home_q)
+        for _ in range(500):
+            world.step()
+        drop(world, 7)
+        assert np.array_equal(drop(world, 4), reference.position_m)
+        assert world.client is client and world.seed == 4
+    with pytest.raises(ValueError, match="non-negative integer"):
+        DropWorld(cube).reset(-1)
+
+
+def _moving_arm_world(cube):
+    world = DropWorld(cube)
+    world.reset(5)
+    world.release()
+    for _ in range(600):               # the cube lands and bounces away from the gripper
+        world.step()
+    target = world.arm.joint_positions() + np.array([0.5, -0.25, 0.0, 0.4, 0.0, -0.4, 0.6])
+    world.arm.command_positions(target)   # the motors move the arm (capped by the URDF's velocity limits)
+    return world
+
+
+def _full_render(world, cam):
+    """The whole scene rendered directly, with the object's visual shape added to the physics client for it."""
+    st = world.object_state()
+    vis = world.client.createVisualShape(pb.GEOM_MESH, vertices=world.geometry.vertices_m.tolist(),
+                                         indices=world.geometry.triangles.reshape(-1).tolist(),
+                                         rgbaColor=list(world.scenario.object.color_rgba),
+                                         specularColor=[0.1, 0.1, 0.1])
+    body = world.client.createMultiBody(0, -1, vis, basePosition=st.position_m.tolist(),
+                                        baseOrientation=st.quaternion_xyzw.tolist())
+    try:
+        return cam.render(world.client)
+    finally:
+        world.client.removeBody(body)
+
+
+def test_composited_frames_equal_a_full_render_while_the_arm_moves(cube):
+    """With the arm driven by its motors, every composited frame (cached background + object) matches a full
+    render of what is there now; a background cached at an earlier arm pose is never reused."""
+    world = _moving_arm_world(cube)
+    try:
+        first = None
+        for k in range(6):
+            for _ in range(60):
+                world.step()
+            assert np.max(np.abs(world.arm.joint_velocities())) > 0.05      # the arm is moving
+            for cam in (world.ceiling_camera, world.wrist_camera()):
+                composed = world.render(cam)
+                again = world.render(cam)                                   # a cache hit at the same state
+                assert np.array_equal(composed, again)
+                full = _full_render(world, cam)
+                differ = np.any(full != composed, axis=2)
+                assert differ.mean() < 0.005, (k, differ.mean())
+            if first is None:
+                first = world.render(world.ceiling_camera)
+        # The fixed ceiling camera saw the arm move: a stale cache would have kept the first image.
+        assert np.any(first != world.render(world.ceiling_camera), axis=2).mean() > 0.002
+        assert world.renderer.cached_backgrounds <= world.renderer.cache_size
+    finally:
+        world.close()
+
+
+def test_background_cache_is_bounded_and_reused_when_nothing_moves(cube):
+    with DropWorld(cube) as world:
+        world.reset(0)
+        renderer = world.renderer
+        cam = world.ceiling_camera
+        world.render(cam)
+        n = renderer.background_renders
+        world.render(cam)
+        assert renderer.background_renders == n                 # same arm state: cached
+        q = world.arm.joint_positions()
+        for k in range(10):
+            world.arm.reset_configuration(q + 0.01 * (k + 1), world.robot.finger_open_m)
+            world.render(cam)
+        assert renderer.background_renders == n + 10           # every new arm state re-rendered
+        assert renderer.cached_backgrounds == renderer.cache_size
