@@ -84,8 +84,11 @@ def test_unreachable_targets_raise_with_the_right_reason(robot):
     with pytest.raises(IKFailed) as far:
         solve_view_pose(robot, [1.6, 0.0], 0.3)
     assert far.value.reason == "out_of_reach" and "1.6" in str(far.value)
-    with pytest.raises(IKFailed) as high:        # inside the reach sphere, but not looking down from there
-        solve_view_pose(robot, [0.75, 0.0], 0.55)
+    # Inside the reach sphere of the camera frame, but not looking down from there: the wrist centre would sit above
+    # the camera (Gen3 0.17 m, Panda 0.15 m) and farther from the shoulder than the upper arm and forearm reach.
+    high_xyz = {"gen3": (0.75, 0.55), "panda": (0.85, 0.55)}[robot.name]
+    with pytest.raises(IKFailed) as high:
+        solve_view_pose(robot, [high_xyz[0], 0.0], high_xyz[1])
     assert high.value.reason == "out_of_reach"
     with pytest.raises(IKFailed) as nan:
         solve_grasp_pose(robot, [np.nan, 0.0, 0.1])

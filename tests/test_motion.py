@@ -40,12 +40,12 @@ def test_samples_respect_every_limit_start_at_the_state_and_end_at_the_target(ro
         # Jerk from the sampled accelerations (a difference quotient is an average, so it cannot exceed the max).
         jerk = np.diff(traj.accelerations_rad_s2, axis=0) / dt
         assert np.all(np.abs(jerk) <= j_lim * (1 + REL))
-        # The sampled positions integrate the sampled velocities (trapezoid rule, to the jerk-limited error).
-        integrated = traj.positions_rad[0] + np.cumsum(0.5 * (traj.velocities_rad_s[1:] + traj.velocities_rad_s[:-1])
-                                                       * dt, axis=0)
-        assert np.allclose(integrated, traj.positions_rad[1:], atol=1e-6)
-        # Time-optimal for the slowest joint: some joint reaches a limit or the move is short.
-        assert traj.duration_s > 0
+        # The sampled positions integrate the sampled velocities and accelerations (trapezoid rule with its end
+        # correction, exact for the quadratic velocity between jerk switches).
+        v, a = traj.velocities_rad_s, traj.accelerations_rad_s2
+        steps = 0.5 * (v[1:] + v[:-1]) * dt + dt * dt / 12.0 * (a[:-1] - a[1:])
+        assert np.allclose(traj.positions_rad[0] + np.cumsum(steps, axis=0), traj.positions_rad[1:], rtol=0,
+                           atol=1e-6)
 
 
 def test_a_motion_is_synchronised_and_near_time_optimal(robot):
