@@ -185,15 +185,25 @@ class ArmKinematics:
             offsets_m: (F, 3) point of each frame in that frame's own coordinates (m); None = the frame origins.
         """
         qs = np.atleast_2d(np.asarray(qs, dtype=float))
+        if qs.shape[1:] != (7,) or not np.all(np.isfinite(qs)):
+            raise KinematicsError(f"qs must be (N, 7) finite joint angles (rad), got shape {qs.shape}")
         ids = [self.frame_id(f) for f in frames]
         off = np.zeros((len(ids), 3)) if offsets_m is None else np.asarray(offsets_m, dtype=float).reshape(len(ids), 3)
+        has_offset = np.any(off != 0.0, axis=1)
+        # All configurations converted at once (the per-call `to_pin` dominates otherwise).
+        q_pin = np.tile(pin.neutral(self.model), (len(qs), 1))
+        cont = self.continuous
+        q_pin[:, self.q_index[cont]] = np.cos(qs[:, cont])
+        q_pin[:, self.q_index[cont] + 1] = np.sin(qs[:, cont])
+        q_pin[:, self.q_index[~cont]] = qs[:, ~cont]
+        q_pin[:, self.finger_q_index] = finger_m
         out = np.empty((len(qs), len(ids), 3))
-        for n, q in enumerate(qs):
-            q_pin = self.to_pin(q, finger_m)
-            pin.forwardKinematics(self.model, self.data, q_pin)
+        model, data = self.model, self.data
+        for n in range(len(qs)):
+            pin.forwardKinematics(model, data, q_pin[n])
             for k, fid in enumerate(ids):
-                M = pin.updateFramePlacement(self.model, self.data, fid)
-                out[n, k] = M.rotation @ off[k] + M.translation
+                M = pin.updateFramePlacement(model, data, fid)
+                out[n, k] = M.rotation @ off[k] + M.translation if has_offset[k] else M.translation
         return out
 
     def rotation_to_frame(self, q: np.ndarray, from_frame: str, to_frame: str) -> np.ndarray:

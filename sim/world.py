@@ -77,6 +77,11 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(R).as_quat()
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors: the arithmetic of `np.cross`, without its per-call overhead (~70 us)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 class DropWorld:
     """One PyBullet world (one client) for drops and closed-loop episodes of one scenario.
 
@@ -248,7 +253,7 @@ class DropWorld:
         R_grasp = self.link_pose(self.robot.grasp_frame)[:3, :3]
         x_axis = R_grasp[:, 0] - np.dot(R_grasp[:, 0], [0, 0, 1]) * np.array([0, 0, 1.0])
         x_axis /= np.linalg.norm(x_axis)
-        R_world_pinch = np.column_stack([x_axis, np.cross([0, 0, 1.0], x_axis), [0, 0, 1.0]])
+        R_world_pinch = np.column_stack([x_axis, _cross([0, 0, 1.0], x_axis), [0, 0, 1.0]])
         R_world_body = _axis_angle(dist.tilt_axis, dist.tilt_rad) @ _axis_angle([0, 0, 1], dist.yaw_rad) \
             @ R_world_pinch @ geo.held_rotation
         # Tilted bodies keep the same lowest-point height: lift the centre by the extra depth.
@@ -315,9 +320,9 @@ class DropWorld:
             normal = np.array(points[int(np.argmax(forces))][7])  # from B towards the object
             p_c = (forces[:, None] * pos).sum(0) / forces.sum()
             r = p_c - before.position_m
-            v_pre = before.linear_velocity_mps + np.cross(before.angular_velocity_rad_s, r)
+            v_pre = before.linear_velocity_mps + _cross(before.angular_velocity_rad_s, r)
             r_post = p_c - after.position_m
-            v_post = after.linear_velocity_mps + np.cross(after.angular_velocity_rad_s, r_post)
+            v_post = after.linear_velocity_mps + _cross(after.angular_velocity_rad_s, r_post)
             v_tan = v_post - np.dot(v_post, normal) * normal
             self.contacts.add(self.time_s, p_c, float(forces.sum() * ph.time_step_s), float(-np.dot(v_pre, normal)),
                               float(np.linalg.norm(v_tan)), surface, surface not in self._touching)
