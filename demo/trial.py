@@ -135,6 +135,10 @@ class TrialRunner:
         record = run_episode_drop(world, seed)
         self.last_record = record
         true_end = np.asarray(record.end_position_m, dtype=float)
+        recorder = getattr(driver, "recorder", None)
+        if recorder is not None:
+            recorder.add_drop(record)
+            recorder.active = True
         driver.connect()
         try:
             wait = sc.audio.duration_s - world.time_s
@@ -152,6 +156,8 @@ class TrialRunner:
             truth = object_held(world, self.rest_height_m, 0.5 * sc.recovery.lift_height_m)
         finally:
             driver.disconnect()
+            if recorder is not None:
+                recorder.active = False
         if outcome.outcome == GRASPED:
             result = GRASPED if truth.held else MISSED
         else:

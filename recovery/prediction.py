@@ -96,9 +96,11 @@ def _load_model(name: str | None) -> EndPredictor:
         raise PredictorUnavailable(f"predictor {name or DEFAULT_MODEL!r}: perception.predictor is not available "
                                    f"({exc}); use --predictor {SEARCH_ONLY}") from None
     path = None if name in (None, DEFAULT_MODEL) else name
+    from perception.errors import PerceptionError
+
     try:
         return ModelPredictor(Predictor.load(path))
-    except (OSError, ValueError, KeyError, RuntimeError) as exc:
+    except (PerceptionError, OSError, ValueError, KeyError, RuntimeError) as exc:
         raise PredictorUnavailable(f"predictor {name or DEFAULT_MODEL!r} could not be loaded: {exc}") from None
 
 

@@ -157,7 +157,7 @@ class RecoveryConfig:
         base_keepout_radius_m: no target closer than this to the base's vertical axis (the arm would fold onto its
             own base, the camera hits the shoulder).
         table_edge_margin_m: a target closer than this to the table's edge counts as off the table (the object
-            could hang over the edge; the fingers would close on the edge).
+            may hang over the edge, and the open fingers, 85 mm apart on the Gen3, would reach past it).
         reach_margin_m: a target counts as within reach only when the view and grasp poses are also solvable
             this much further from the base (radially): the arm never works at full stretch, where it is singular.
         approach_height_m: the gripper comes down over the object from this height above the grasp pose.
@@ -175,7 +175,7 @@ class RecoveryConfig:
     servo_tolerance_px: float = bounded(4.0, 0.5, 50.0)
     servo_max_iterations: int = bounded(4, 1, 20)
     base_keepout_radius_m: float = bounded(0.20, 0.0, 0.6)
-    table_edge_margin_m: float = bounded(0.02, 0.0, 0.2)
+    table_edge_margin_m: float = bounded(0.03, 0.0, 0.2)
     reach_margin_m: float = bounded(0.02, 0.0, 0.2)
     approach_height_m: float = bounded(0.10, 0.02, 0.40)
     lift_height_m: float = bounded(0.10, 0.02, 0.40)
