@@ -98,9 +98,11 @@ def main(argv: list[str] | None = None) -> int:
     from perception.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from perception.dataset_format import DatasetError
     from perception.errors import PerceptionError
+    from perception.metrics import task_success
     from perception.models.networks import NetworkModel
     from perception.observation import ObservationDataset
     from perception.training import Recipe, TrainData, fit
+    from sim.scenario import scenario_from_dict
 
     try:
         base = load_checkpoint(args.checkpoint)
@@ -122,18 +124,11 @@ def main(argv: list[str] | None = None) -> int:
                   "folds": args.folds, "recipe": recipe.to_dict(), "zero_shot": summarize_errors(err0),
                   "fine_tuned": summarize_errors(err1),
                   "p_value_paired": float(stats.ttest_rel(err0, err1).pvalue) if len(err0) > 1 else None}
-        try:
-            from perception.metrics import task_success
-            from sim.scenario import scenario_from_dict
-
-            height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
-            truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
-            for key, ends in (("zero_shot", cv["before_end_xy_m"]), ("fine_tuned", cv["after_end_xy_m"])):
-                report[key]["task_success_rate"] = float(np.mean(task_success(ends, truth_pos, ds.calibration,
-                                                                              height)))
-            report["view_height_m"] = height
-        except ImportError:
-            pass
+        height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
+        truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
+        for key, ends in (("zero_shot", cv["before_end_xy_m"]), ("fine_tuned", cv["after_end_xy_m"])):
+            report[key]["task_success_rate"] = float(np.mean(task_success(ends, truth_pos, ds.calibration, height)))
+        report["view_height_m"] = height
         print(f"end error (cm): zero-shot {report['zero_shot']['tde_cm_mean']:.2f} "
               f"(median {report['zero_shot']['tde_cm_median']:.2f}), fine-tuned "
               f"{report['fine_tuned']['tde_cm_mean']:.2f} (median {report['fine_tuned']['tde_cm_median']:.2f}); "
