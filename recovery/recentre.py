@@ -1,9 +1,9 @@
 """Finding the object in the wrist image and centring the camera over it.
 
 `find_object` is the bounded search: the first look from `recovery.view_height_m` over the predicted spot; when the
-object is not in that image, a higher look (`recovery.search_height_m`) over the same spot, then a ring of
-`recovery.search_ring_points` looks at `recovery.search_ring_radius_m` around it (spots off the table, in the base
-keep-out or out of reach are skipped). It raises `ObjectNotFound` when none of those images shows the object.
+object is not in that image, a higher look (`recovery.search_height_m`, a wider view) over the same spot, then a
+ring of `recovery.search_ring_points` higher looks `recovery.search_ring_radius_m` around it (spots off the table or
+with no view pose are skipped). It raises `ObjectNotFound` when none of those images shows the object.
 
 `recentre` is the visual servo: each wrist detection is back-projected through the camera's pose at capture onto the
 object's rest plane, the camera moves to look straight down over that point from the view height, and it looks
@@ -17,7 +17,7 @@ import numpy as np
 
 from recovery.context import RecoveryContext, Sighting
 from recovery.errors import IKFailed, ObjectNotFound
-from recovery.reachability import check_geometry, check_spot
+from recovery.reachability import check_spot, table_edge_distance_m
 
 
 def ring_spots(centre_xy_m, radius_m: float, count: int) -> np.ndarray:
@@ -45,6 +45,11 @@ def look_from(ctx: RecoveryContext, xy_m, height_m: float, purpose: str) -> Sigh
 def find_object(ctx: RecoveryContext, predicted_xy_m) -> tuple[Sighting, bool]:
     """The bounded search around the predicted spot.
 
+    Looks, in order: from `view_height_m` over the spot (the first look); from `search_height_m` over it; from
+    `search_height_m` over each of `search_ring_points` spots on a ring of `search_ring_radius_m` around it (from
+    `view_height_m` where the higher view pose is out of reach). Spots off the table's outline, and spots with no
+    view pose at either height, are skipped.
+
     Args:
         predicted_xy_m: (2,) where to look first (m); already checked by `recovery.reachability`.
 
@@ -59,28 +64,33 @@ def find_object(ctx: RecoveryContext, predicted_xy_m) -> tuple[Sighting, bool]:
     seen = look_from(ctx, centre, cfg.view_height_m, "first_look")
     if seen is not None:
         return seen, True
-    plan: list[tuple[np.ndarray, float, str]] = []
-    if cfg.search_height_m > cfg.view_height_m + 1e-9:
-        plan.append((centre, cfg.search_height_m, "search_high"))
+    high = max(cfg.search_height_m, cfg.view_height_m)
+    plan: list[tuple[np.ndarray, str]] = []
+    if high > cfg.view_height_m + 1e-9:
+        plan.append((centre, "search_high"))
     for i, spot in enumerate(ring_spots(centre, cfg.search_ring_radius_m, cfg.search_ring_points)):
-        plan.append((spot, cfg.view_height_m, f"search_ring_{i}"))
+        plan.append((spot, f"search_ring_{i}"))
     skipped = []
-    for spot, height, purpose in plan:
-        if height == cfg.view_height_m:
-            if check_geometry(spot, ctx.table, cfg) is not None:
-                skipped.append(purpose)
+    for spot, purpose in plan:
+        if table_edge_distance_m(ctx.table, spot) < 0.0:
+            skipped.append(purpose)
+            continue
+        seen = None
+        for height in dict.fromkeys((high, cfg.view_height_m)):
+            try:
+                seen = look_from(ctx, spot, height, purpose)
+                break
+            except IKFailed:
                 continue
-        try:
-            seen = look_from(ctx, spot, height, purpose)
-        except IKFailed:
+        else:
             skipped.append(purpose)
             continue
         if seen is not None:
             return seen, False
     raise ObjectNotFound(f"the object is not in any of the {ctx.looks} wrist images of the search around "
-                         f"({centre[0]:.3f}, {centre[1]:.3f}) m (first look from {cfg.view_height_m:.2f} m, "
-                         f"higher look from {cfg.search_height_m:.2f} m, {cfg.search_ring_points} ring looks at "
-                         f"{cfg.search_ring_radius_m:.2f} m; skipped as unreachable: {', '.join(skipped) or 'none'})")
+                         f"({centre[0]:.3f}, {centre[1]:.3f}) m (first look from {cfg.view_height_m:.2f} m, then "
+                         f"from {high:.2f} m over it and {cfg.search_ring_points} spots {cfg.search_ring_radius_m:.2f}"
+                         f" m around it; skipped as off the table or unreachable: {', '.join(skipped) or 'none'})")
 
 
 def centred(ctx: RecoveryContext, sighting: Sighting) -> bool:

@@ -143,13 +143,13 @@ class RecoveryConfig:
     Attributes:
         view_height_m: height of the wrist camera above the table top when it looks straight down over the predicted
             end point (m). Task success (the object inside the wrist image at that pose) is measured there.
-        search_height_m: the first search look when the object is not in view at the first look: the camera rises
-            to this height over the predicted spot (a wider view; skipped when it is not above view_height_m or
-            not reachable there).
-        search_ring_radius_m: radius of the search pattern around the predicted spot, at view_height_m (the view
-            covers about 0.29 x 0.22 m at 0.30 m, so 0.15 m rings overlap the first look and each other).
-        search_ring_points: looks on that ring (evenly spaced, starting towards the base; unreachable or off-table
-            points are skipped). With the higher view the search makes at most 1 + search_ring_points looks.
+        search_height_m: camera height of the search looks when the object is not in view at the first look: first
+            over the predicted spot, then over the ring (a wider view: about 0.44 x 0.33 m at 0.45 m; a spot whose
+            higher view pose is out of reach is looked at from view_height_m).
+        search_ring_radius_m: radius of the search ring around the predicted spot (m): with 0.45 m views the ring
+            looks overlap the centre look and each other, and reach about 0.41 m from the predicted spot.
+        search_ring_points: looks on that ring (evenly spaced, starting towards the base; spots off the table or
+            without a view pose are skipped). The search makes at most 2 + search_ring_points looks.
         servo_tolerance_px: the object counts as centred when its detected centre lies within this distance of the
             image centre (px).
         servo_max_iterations: re-centring moves before giving up (ObjectNotFound when it was lost, else grasp from
@@ -170,7 +170,7 @@ class RecoveryConfig:
 
     view_height_m: float = bounded(0.30, 0.10, 1.0)
     search_height_m: float = bounded(0.45, 0.10, 1.0)
-    search_ring_radius_m: float = bounded(0.15, 0.02, 0.5)
+    search_ring_radius_m: float = bounded(0.25, 0.02, 0.6)
     search_ring_points: int = bounded(6, 0, 16)
     servo_tolerance_px: float = bounded(4.0, 0.5, 50.0)
     servo_max_iterations: int = bounded(4, 1, 20)
