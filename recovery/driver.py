@@ -174,8 +174,9 @@ class ArmDriver(abc.ABC):
         """Check `trajectory` against the envelope, then run it to the end (blocking).
 
         Raises:
-            EnvelopeViolation: some sample violates the envelope (nothing was sent).
-            DriverError: the trajectory does not start at the current joint state, or the driver failed.
+            EnvelopeViolation: some sample violates the envelope (`envelope.check_trajectory`; nothing was sent).
+            DriverError: not a JointTrajectory, or the driver refused it (e.g. it does not start at the measured
+                joint state) or failed.
         """
         if not isinstance(trajectory, JointTrajectory):
             raise DriverError(f"execute: expected a JointTrajectory, got {type(trajectory).__name__}")
