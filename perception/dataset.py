@@ -3,6 +3,7 @@
     python -m perception.dataset generate --scenario scenarios/cube_30cm.yaml --count 1404 --seed 0 --out data/S
     python -m perception.dataset stats data/S --plot data/S_fig4.png
     python -m perception.dataset verify data/S
+    python -m perception.dataset import-authors AUTHORS_ARCHIVE --out data/authors [--calibration calib.json]
 
 In Python::
 
@@ -122,6 +123,21 @@ def _cmd_verify(args) -> int:
     return 1 if errors else 0
 
 
+def _cmd_import_authors(args) -> int:
+    from perception.authors_import import import_authors, load_calibration_file
+
+    try:
+        calib = load_calibration_file(args.calibration) if args.calibration is not None else None
+        import_authors(args.archive, args.out, calibration=calib, progress=not args.quiet)
+    except DatasetError as exc:
+        _error(str(exc))
+        return 2
+    except OSError as exc:
+        _error(_os_error(exc))
+        return 2
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Generate, check and summarise drop "
                                 "datasets (format: docs/dataset_format.md).")
@@ -143,6 +159,15 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("verify", help="read every drop file and check its checksum")
     v.add_argument("folder", type=Path)
     v.set_defaults(func=_cmd_verify)
+    a = sub.add_parser("import-authors", help="convert the authors' published archive (dataset_archive/audio, "
+                                              "obs_traj, trajectory, partition.json) into this format")
+    a.add_argument("archive", type=Path, help="the archive: its folder, its dataset_archive folder, or a .zip/.tar")
+    a.add_argument("--out", type=Path, required=True, help="new dataset folder")
+    a.add_argument("--calibration", type=Path, default=None,
+                   help="JSON calibration of the authors' setup (Calibration.to_dict() form: wrist_camera, "
+                        "mic_positions_m, object_rest_height_m); without it end points in metres are unknown")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=_cmd_import_authors)
     return p
 
 

@@ -192,7 +192,10 @@ class Calibration:
         cams = manifest.get("cameras", {})
         sc = manifest.get("scenario", {})
         mics = None
-        if "microphones" in sc:
+        explicit = manifest.get("calibration", {}).get("mic_positions_m")   # imported datasets: measured positions
+        if explicit is not None:
+            mics = np.asarray(explicit, dtype=float)
+        elif "microphones" in sc:
             mics = mic_positions_from_config(sc["microphones"])
         rest = rest_height_of(sc.get("object", {}))
         mapping = manifest.get("calibration", {}).get("mapping")
