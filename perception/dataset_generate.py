@@ -441,7 +441,7 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
             manifest = read_manifest(out)
         except DatasetError as exc:
             raise GenerationConflict(f"{out}: holds a dataset this code cannot extend ({exc})") from None
-        diffs = _differences(_identity(manifest), new_identity)
+        diffs = _differences(_identity(manifest), _identity(new_identity))
         if diffs:
             raise GenerationConflict(f"{out}: holds another dataset ({'; '.join(diffs)}); choose a new --out folder "
                                      f"or rerun its own command: {manifest.get('command', '?')}")
