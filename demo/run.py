@@ -1,6 +1,6 @@
 """`python -m demo.run SCENARIO.yaml`: seeded closed-loop trials of drop and recovery, with figures and files.
 
-    python -m demo.run scenarios/cube_30cm.yaml                       # 12 trials, the shipped multimodal model
+    python -m demo.run scenarios/cube_30cm.yaml                       # 20 trials, the shipped multimodal model
     python -m demo.run cube_30cm --trials 100 --seed 1000 --report out/report.json --video out/run.mp4
     python -m demo.run cube_30cm --predictor search-only              # the release point instead of a prediction
 
@@ -20,8 +20,9 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_TRIALS = 12
-"""Default trial count: about two minutes on a 2-core machine (about 5-10 s per trial with its share of the CPU)."""
+DEFAULT_TRIALS = 20
+"""Default trial count: about two minutes on this 2-core machine while it also generates data (about 6 s per
+trial); the seeded success-rate regression runs the same 20."""
 
 
 class _UserError(Exception):
@@ -97,7 +98,7 @@ def run(args) -> int:
     echo = None if args.quiet else print
     video = rerun_log = None
     driver_factory = None
-    if args.video is not None:
+    if args.video is not None or args.rerun is not None:
         from demo.video import RecordingDriver
 
         driver_factory = RecordingDriver
@@ -122,12 +123,13 @@ def run(args) -> int:
                 seed = args.seed + k
                 result = runner.run(seed)
                 results.append(result)
+                frames = runner.driver.recorder.take() if driver_factory is not None else []
                 if video is not None:
-                    video.add_trial(runner.driver.recorder.take(), runner.world.sensors.ceiling_camera,
-                                    f"seed {seed} {predictor.name}", result.predicted_end_xy_m,
-                                    result.true_end_xy_m, runner.rest_height_m, result.recovery.events)
+                    video.add_trial(frames, runner.world.sensors.ceiling_camera, f"seed {seed} {predictor.name}",
+                                    result.predicted_end_xy_m, result.true_end_xy_m, runner.rest_height_m,
+                                    result.recovery.events)
                 if rerun_log is not None:
-                    rerun_log.log_trial(runner, result)
+                    rerun_log.log_trial(runner, result, frames)
                 print(progress_line(k + 1, args.trials, result), flush=True)
     finally:
         if video is not None:

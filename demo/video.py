@@ -9,6 +9,7 @@ one trial at a time. Rendering while the arm moves costs two full renders per vi
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,32 +24,62 @@ class VideoError(RecoveryError, OSError):
     """The video file cannot be opened for writing."""
 
 
+@dataclass(frozen=True, eq=False)
+class Capture:
+    """What the cameras saw at one instant, and where the arm and the object were (for videos and the Rerun log).
+
+    Attributes:
+        time_s: simulated time since the release (s).
+        wrist, ceiling: (H, W, 3) uint8 RGB images. wrist_camera: the wrist camera's model at capture.
+        arm_points_m: (8, 3) world positions of the arm's joint axes and of its grasp frame (m).
+        object_position_m: (3,). object_quaternion_xyzw: (4,).
+    """
+
+    time_s: float
+    wrist: np.ndarray
+    wrist_camera: object
+    ceiling: np.ndarray
+    arm_points_m: np.ndarray
+    object_position_m: np.ndarray
+    object_quaternion_xyzw: np.ndarray
+
+
 class FrameRecorder:
-    """Collects (time, wrist image, wrist camera, ceiling image) while a trial runs.
+    """Collects `Capture`s while a trial runs.
 
     Args:
         world: the world whose cameras are rendered.
-        fps: video frames per second of simulated time.
+        fps: captures per second of simulated time.
     """
 
     def __init__(self, world, fps: float = DEFAULT_FPS):
         self.world = world
         self.fps = float(fps)
         self.every_steps = max(1, int(round(1.0 / (fps * world.scenario.physics.time_step_s))))
-        self.frames: list[tuple[float, np.ndarray, object, np.ndarray]] = []
+        self.frames: list[Capture] = []
         self.active = False
+
+    def _arm_points(self) -> np.ndarray:
+        w = self.world
+        return np.vstack([w.arm.motor_positions_m(), w.link_pose(w.robot.grasp_frame)[:3, 3]])
 
     def capture(self) -> None:
         cam, wrist = self.world.sensors.wrist_image()
         ceiling = self.world.sensors.ceiling_image()
-        self.frames.append((float(self.world.time_s), wrist, cam, ceiling))
+        st = self.world.object_state()
+        self.frames.append(Capture(float(self.world.time_s), wrist, cam, ceiling, self._arm_points(),
+                                   np.array(st.position_m), np.array(st.quaternion_xyzw)))
 
     def add_drop(self, record) -> None:
-        """The drop's frames (taken every k-th to match the video rate)."""
+        """The drop's frames (taken every k-th to match the rate); the arm held the release pose throughout."""
         k = max(1, int(round(self.world.scenario.wrist_camera.fps / self.fps)))
+        arm = self._arm_points()
+        dt = self.world.scenario.physics.time_step_s
         for i in range(0, len(record.frame_times_s), k):
-            self.frames.append((float(record.frame_times_s[i]), record.wrist_frames[i], record.release_camera,
-                                record.ceiling_frames[i]))
+            t = float(record.frame_times_s[i])
+            n = min(int(round(t / dt)), len(record.t_s) - 1)
+            self.frames.append(Capture(t, record.wrist_frames[i], record.release_camera, record.ceiling_frames[i],
+                                       arm, record.position_m[n].copy(), record.quaternion_xyzw[n].copy()))
 
     def take(self) -> list:
         out, self.frames = self.frames, []
@@ -122,9 +153,10 @@ class EpisodeVideo:
         import cv2
 
         steps = sorted(((e.sim_time_s, e.name) for e in events), key=lambda x: x[0])
-        for t, wrist, cam, ceiling in frames:
-            w_img = np.ascontiguousarray(wrist[:, :, ::-1])       # RGB -> BGR
-            c_img = np.ascontiguousarray(ceiling[:, :, ::-1])
+        for cap in frames:
+            t, cam = cap.time_s, cap.wrist_camera
+            w_img = np.ascontiguousarray(cap.wrist[:, :, ::-1])       # RGB -> BGR
+            c_img = np.ascontiguousarray(cap.ceiling[:, :, ::-1])
             _draw_spot(w_img, cam, predicted_xy_m, rest_height_m, (255, 120, 0), "circle")
             _draw_spot(c_img, ceiling_camera, predicted_xy_m, rest_height_m, (255, 120, 0), "circle")
             _draw_spot(c_img, ceiling_camera, true_xy_m, rest_height_m, (0, 200, 0), "cross")
@@ -143,4 +175,4 @@ class EpisodeVideo:
             self.writer = None
 
 
-__all__ = ["DEFAULT_FPS", "FrameRecorder", "RecordingDriver", "EpisodeVideo", "VideoError"]
+__all__ = ["DEFAULT_FPS", "Capture", "FrameRecorder", "RecordingDriver", "EpisodeVideo", "VideoError"]

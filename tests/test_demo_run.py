@@ -49,14 +49,23 @@ def test_bad_scenario_files_exit_2(tmp_path, body, needle):
     assert len(out.stderr.strip().splitlines()) == 1 and needle in out.stderr
 
 
-def test_rerun_without_the_package_says_how_to_install_it(tmp_path):
-    try:
-        import rerun  # noqa: F401
-        pytest.skip("rerun-sdk is installed here; the missing-package path cannot be exercised")
-    except ImportError:
-        pass
-    out = _cli("cube_30cm", "--rerun", tmp_path / "x.rrd")
-    assert out.returncode == 2 and "pip install" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+def test_rerun_without_the_package_says_how_to_install_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "rerun", None)          # import rerun now raises ImportError
+    assert main(["cube_30cm", "--rerun", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'dropfind[rerun]'" in err[0]
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_rerun_recording_holds_the_episode(tmp_path, capsys):
+    pytest.importorskip("rerun", reason="the optional rerun extra is not installed")
+    rrd = tmp_path / "run.rrd"
+    assert main(["off_table", "--trials", "1", "--predictor", "search-only", "--rerun", str(rrd), "--quiet"]) == 0
+    out = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", str(rrd)], capture_output=True, text=True,
+                         timeout=120)
+    for entity in ("trial/0/wrist", "trial/0/ceiling", "trial/0/world/arm", "trial/0/world/object",
+                   "trial/0/audio/ch6", "trial/0/world/true_path", "trial/0/world/predicted_end", "trial/0/events"):
+        assert entity in out.stdout, entity
 
 
 def test_report_layout_plot_and_events(tmp_path, capsys):
