@@ -388,6 +388,31 @@ def expected_delays(source_m: np.ndarray, mic_positions_m: np.ndarray,
     return np.array([t[i] - t[j] for i, j in PAIRS])
 
 
+def near_field_range(delays_s: np.ndarray, strengths: np.ndarray, mic_positions_m: np.ndarray, azimuth_rad: float,
+                     source_z_m: float = 0.01, ranges_m: np.ndarray | None = None,
+                     speed_of_sound_mps: float = SPEED_OF_SOUND_MPS) -> tuple[float, float]:
+    """Range along a bearing from the wavefront's curvature: the distance r from the array's centroid (m) whose point
+    source at (centre + r (cos az, sin az), source_z_m) best explains the 21 delays (strength-weighted squared error),
+    searched over `ranges_m` (default 0.08-1.2 m in 1 cm steps). Returns (range_m, rms residual s).
+
+    Range is poorly conditioned for an 8 cm array (the curvature is a few us at 0.4 m); treat it as a weak cue.
+    """
+    mics = check_mic_positions(mic_positions_m)
+    r = np.arange(0.08, 1.2001, 0.01) if ranges_m is None else np.asarray(ranges_m, dtype=float)
+    c = mics[:, :2].mean(axis=0)
+    pts = np.column_stack([c[0] + r * np.cos(azimuth_rad), c[1] + r * np.sin(azimuth_rad), np.full(len(r), source_z_m)])
+    t = np.linalg.norm(pts[:, None, :] - mics[None], axis=2) / speed_of_sound_mps          # (G, 7)
+    i_idx = np.array([p[0] for p in PAIRS])
+    j_idx = np.array([p[1] for p in PAIRS])
+    model = t[:, i_idx] - t[:, j_idx]                                                       # (G, 21)
+    tau = np.asarray(delays_s, dtype=float)
+    w = np.clip(np.nan_to_num(np.asarray(strengths, dtype=float)), 0, None)
+    ok = np.isfinite(tau)
+    cost = ((np.where(ok, tau, 0.0)[None] - model) ** 2 * np.where(ok, w, 0.0)[None]).sum(axis=1)
+    g = int(np.argmin(cost))
+    return float(r[g]), float(np.sqrt(cost[g] / max(w[ok].sum(), 1e-12)))
+
+
 def azimuth_to(point_xy_m: np.ndarray, mic_positions_m: np.ndarray) -> np.ndarray:
     """(...,) world azimuth (rad) from the array's centroid to xy points (..., 2)."""
     c = check_mic_positions(mic_positions_m)[:, :2].mean(axis=0)
@@ -402,4 +427,4 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 __all__ = ["PAIRS", "N_MICS", "SPEED_OF_SOUND_MPS", "LocaliserConfig", "LocalisationError", "Onsets", "ImpactSet",
            "Bearings", "detect_onsets", "pair_delays", "plane_wave_bearing", "localise_impacts", "expected_delays",
-           "azimuth_to", "wrap_angle", "highpass", "check_mic_positions"]
+           "azimuth_to", "wrap_angle", "near_field_range", "highpass", "check_mic_positions"]

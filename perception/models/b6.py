@@ -43,7 +43,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from perception.acoustic_localisation import (PAIRS, SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
-                                              check_mic_positions, localise_impacts, plane_wave_bearing, wrap_angle)
+                                              check_mic_positions, localise_impacts, near_field_range, plane_wave_bearing,
+                                              wrap_angle)
 from perception.models.base import EndPointModel, Prediction, register
 from perception.observation import Calibration, Observation, ObservationError
 from perception.track_features import end_velocity, n_real_points
@@ -54,13 +55,15 @@ IMPACT_FEATURES_VERSION = 1
 TARGET_FRAMES = ("world", "track")
 CONFIGS = ("default", "search", "tiny")
 
-# Chosen by `python -m perception.models.b6 search` (5-fold CV on data/S train, 1124 drops); see fit(config="search").
+# Chosen by `python -m perception.models.b6 search --data data/S --candidates 14` (5-fold CV on data/S's train split,
+# 1124 drops, 260 s on the shared 2-core machine): the target frame first (world 3.077 cm vs track 3.158 cm with the
+# previous defaults), then 14 parameter sets in the world frame; the best five lay within 0.07 cm of each other.
 DEFAULT_SEARCH_RESULT: dict[str, Any] = {
-    "target_frame": "track",
-    "regressor": {"learning_rate": 0.05, "max_iter": 400, "max_leaf_nodes": 15, "min_samples_leaf": 20,
-                  "l2_regularization": 1.0, "max_features": 0.5},
-    "cv_tde_cm_mean": None,
-    "searched_on": "not yet searched",
+    "target_frame": "world",
+    "regressor": {"learning_rate": 0.05, "max_iter": 500, "max_leaf_nodes": 31, "min_samples_leaf": 20,
+                  "l2_regularization": 0.1, "max_features": 0.5},
+    "cv_tde_cm_mean": 3.010,
+    "searched_on": "data/S train (1124 drops), 5-fold CV, seed 0",
 }
 TINY_REGRESSOR = {"learning_rate": 0.2, "max_iter": 20, "max_leaf_nodes": 7, "min_samples_leaf": 2,
                   "l2_regularization": 0.0, "max_features": 1.0}
@@ -87,7 +90,7 @@ class B6Config:
     localiser: LocaliserConfig = LocaliserConfig()
     speed_of_sound_mps: float = SPEED_OF_SOUND_MPS
     fps: float = 30.0
-    target_frame: str = "track"
+    target_frame: str = DEFAULT_SEARCH_RESULT["target_frame"]
     regressor: dict = field(default_factory=lambda: dict(DEFAULT_SEARCH_RESULT["regressor"]))
     good_strength: float = 0.45
     good_speed_tolerance: float = 0.15
@@ -255,11 +258,22 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
         for tag, a in (("good_last", az[g]), ("good_mean3", mean_az)):
             s, r, miss = _ray_line(centre, a, last, d)
             f[f"tri_s_{tag}"], f[f"tri_r_{tag}"], f[f"tri_miss_{tag}"] = s, r, miss
+            f[f"tri_dx_{tag}"], f[f"tri_dy_{tag}"] = s * d if np.isfinite(s) else (np.nan, np.nan)
     else:
-        for key in ("az_good_last", "t_good_last", "level_good_last", "az_good_mean3", "tri_s_good_last",
-                    "tri_r_good_last", "tri_miss_good_last", "tri_s_good_mean3", "tri_r_good_mean3",
-                    "tri_miss_good_mean3"):
+        for tag in ("good_last", "good_mean3"):
+            for key in ("tri_s", "tri_r", "tri_miss", "tri_dx", "tri_dy"):
+                f[f"{key}_{tag}"] = np.nan
+        for key in ("az_good_last", "t_good_last", "level_good_last", "az_good_mean3"):
             f[key] = np.nan
+    if len(gi):                                             # range from the wavefront curvature (weak cue)
+        ranges = [near_field_range(imp.delays_s[k], imp.strengths[k], mics, az[k])[0] for k in gi[-3:]]
+        f["nf_range_good_last"] = ranges[-1]
+        f["nf_range_good_med3"] = float(np.median(ranges))
+        p_nf = centre + ranges[-1] * np.array([np.cos(az[gi[-1]]), np.sin(az[gi[-1]])])
+        f["nf_dx_good_last"], f["nf_dy_good_last"] = p_nf - last
+    else:
+        f["nf_range_good_last"] = f["nf_range_good_med3"] = f["nf_dx_good_last"] = f["nf_dy_good_last"] = np.nan
+    f["b1_along"] = f["speed2"] * bounce / 2.0 if np.isfinite(bounce) else np.nan   # B1's distance to rest
     return last, d, np.array([bounce]), f
 
 
@@ -314,8 +328,12 @@ def _regressor(params: dict, seed: int):
 
 
 def fit_regressors(X: np.ndarray, Y: np.ndarray, params: dict, seed: int = 0) -> list:
-    """One fitted `HistGradientBoostingRegressor` per column of Y (n, 2)."""
-    return [_regressor(params, seed + k).fit(X, Y[:, k]) for k in range(Y.shape[1])]
+    """One fitted `HistGradientBoostingRegressor` per column of Y (n, 2), on one thread (OpenMP limited to 1: on a
+    shared 2-core machine more threads make the fit several times slower)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return [_regressor(params, seed + k).fit(X, Y[:, k]) for k in range(Y.shape[1])]
 
 
 def decelerating_line(last_xy: np.ndarray, end_xy: np.ndarray, duration_s: float, fps: float,
@@ -346,8 +364,11 @@ class B6(EndPointModel):
         self.training: dict = {}
 
     def predict_features(self, X: np.ndarray, last_xy: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        """(n, 2) predicted end xy (m) from a design matrix."""
-        T = np.column_stack([e.predict(X) for e in self.estimators])
+        """(n, 2) predicted end xy (m) from a design matrix (one thread)."""
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            T = np.column_stack([e.predict(X) for e in self.estimators])
         return last_xy + from_target(T, direction, self.config.target_frame)
 
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
@@ -423,30 +444,49 @@ def cv_error_cm(X: np.ndarray, last: np.ndarray, d: np.ndarray, end: np.ndarray,
     """Mean end error (cm) of K-fold cross-validation, and the per-drop out-of-fold errors (cm)."""
     from sklearn.model_selection import KFold
 
+    from threadpoolctl import threadpool_limits
+
     Y = to_target(end - last, d, frame)
     err = np.zeros(len(X))
     for k, (tr, te) in enumerate(KFold(folds, shuffle=True, random_state=seed).split(X)):
         regs = fit_regressors(X[tr], Y[tr], params, seed)
-        pred = last[te] + from_target(np.column_stack([r.predict(X[te]) for r in regs]), d[te], frame)
+        with threadpool_limits(1):
+            out = np.column_stack([r.predict(X[te]) for r in regs])
+        pred = last[te] + from_target(out, d[te], frame)
         err[te] = np.linalg.norm(pred - end[te], axis=1) * 100.0
     return float(err.mean()), err
 
 
-def search(X, last, d, end, n_candidates: int = 24, folds: int = 5, seed: int = 0, log=print) -> dict:
-    """Randomised search over `SEARCH_SPACE` x target frames by K-fold CV; returns the best and every result."""
+def search(X, last, d, end, n_candidates: int = 16, folds: int = 5, seed: int = 0, log=print) -> dict:
+    """Randomised hyper-parameter search by K-fold cross-validation (mean end error, cm).
+
+    First the target frame: the current default parameters in both frames; then `n_candidates` parameter sets (the
+    default first, the rest drawn from `SEARCH_SPACE` without repeats) in the better frame.
+
+    Returns:
+        {"best": {"params", "target_frame", "cv_tde_cm_mean"}, "results": [...], "folds", "n"}.
+    """
     rng = np.random.default_rng(seed)
     results = []
-    cands = [dict(DEFAULT_SEARCH_RESULT["regressor"])]
-    while len(cands) < n_candidates:
+
+    def run(params, frame, tag):
+        t0 = time.perf_counter()
+        cv, _ = cv_error_cm(X, last, d, end, params, frame, folds, seed)
+        results.append({"params": dict(params), "target_frame": frame, "cv_tde_cm_mean": cv})
+        log(f"  {tag} {frame:5s} {params} -> CV {cv:.3f} cm ({time.perf_counter() - t0:.1f} s)")
+        return cv
+
+    base = dict(DEFAULT_SEARCH_RESULT["regressor"])
+    frame = min(TARGET_FRAMES, key=lambda fr: run(base, fr, "[frame]"))
+    cands = [base]
+    tries = 0
+    while len(cands) < n_candidates and tries < 10000:
+        tries += 1
         c = {k: v[int(rng.integers(len(v)))] for k, v in SEARCH_SPACE.items()}
         if c not in cands:
             cands.append(c)
-    for i, params in enumerate(cands):
-        for frame in TARGET_FRAMES:
-            t0 = time.perf_counter()
-            cv, _ = cv_error_cm(X, last, d, end, params, frame, folds, seed)
-            results.append({"params": params, "target_frame": frame, "cv_tde_cm_mean": cv})
-            log(f"  [{i + 1}/{len(cands)}] {frame:5s} {params} -> CV {cv:.3f} cm ({time.perf_counter() - t0:.1f} s)")
+    for i, params in enumerate(cands[1:], start=2):
+        run(params, frame, f"[{i}/{len(cands)}]")
     best = min(results, key=lambda r: r["cv_tde_cm_mean"])
     return {"best": best, "results": results, "folds": folds, "n": int(len(X))}
 
@@ -510,3 +550,43 @@ def fit(train, val=None, config: str = "default", seed: int = 0, log: Callable[[
         log(f"b6: train {info['train_tde_cm_mean']:.2f} cm, val {info['val_tde_cm_mean']:.2f} cm mean end error")
     model.training = info
     return model, info
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m perception.models.b6 search --data DIR [--candidates N] [--json FILE]`: the hyper-parameter search
+    on a dataset's train split (5-fold CV), printing every result and the best."""
+    import argparse
+    import json
+    import sys
+
+    from perception.dataset_format import DatasetError
+    from perception.observation import ObservationDataset
+
+    p = argparse.ArgumentParser(prog="python -m perception.models.b6", description=main.__doc__)
+    p.add_argument("command", choices=["search"])
+    p.add_argument("--data", required=True, help="dataset folder (its train split is searched)")
+    p.add_argument("--candidates", type=int, default=16)
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="write the results here")
+    args = p.parse_args(argv)
+    try:
+        train = ObservationDataset(args.data, "train")
+        cfg = B6Config()
+        X, _, last, d, _, end = dataset_design(train, cfg)
+    except (DatasetError, B6Error) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    res = search(X, last, d, end, args.candidates, args.folds, args.seed)
+    res["seconds"] = time.perf_counter() - t0
+    res["dataset"] = str(args.data)
+    print(f"best: {res['best']} ({res['seconds']:.0f} s)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
