@@ -8,6 +8,9 @@ one readable line):
 - predict: a lost object's predicted end location (the predictor's, or the release point for `search-only`); an
   object still in view needs no prediction, and the target is its last detection.
 - plan: the target checked by `recovery.reachability` (off the table, base keep-out, out of reach -> ask for help).
+  A *predicted* spot that fails only the keep-out or the reach check but that the camera can look at gets one look
+  first (a prediction a few centimetres off should not make the robot give up on an object it could pick up): the
+  object seen there is checked again by the re-centring; not seen, the robot asks for help with the plan's reason.
 - move / look: the bounded search (`recovery.recentre.find_object`); nothing found -> ask for help (`not_found`).
 - recentre: the visual servo; the object seen somewhere the arm may not go -> ask for help with that reason.
 - grasp / verify: up to `recovery.grasp_attempts` grasps (`recovery.grasp`), re-centring again before a retry;
@@ -32,7 +35,7 @@ from recovery.events import EventLog
 from recovery.grasp import GraspResult, grasp_once
 from recovery.observation import DropObservation
 from recovery.prediction import EndPredictor, PredictedEnd
-from recovery.reachability import check_spot
+from recovery.reachability import OFF_TABLE, check_spot
 from recovery.recentre import find_object, look_from, recentre
 
 GRASPED = "grasped"
@@ -165,14 +168,24 @@ def _steps(ctx: RecoveryContext, predictor: EndPredictor, obs: DropObservation, 
     # --- plan ---------------------------------------------------------------------------------------------------
     q_now = ctx.driver.joint_state().positions_rad
     check = check_spot(target, ctx.kinematics, ctx.table, cfg, ctx.rest_height_m, current_q=q_now)
-    log.emit("plan", ctx.now_s, target_xy_m=target, reachable=check.ok, reason=check.reason, message=check.message)
-    if not check.ok:
+    look_first = not check.ok and obs.lost and check.reason != OFF_TABLE and _viewable(ctx, target, q_now)
+    log.emit("plan", ctx.now_s, target_xy_m=target, reachable=check.ok, reason=check.reason, message=check.message,
+             look_first=look_first)
+    if not check.ok and not look_first:
         raise _Help(check.reason, check.message, location=target)
     # --- move, look, search ---------------------------------------------------------------------------------------
-    try:
-        sighting, first = find_object(ctx, target)
-    except ObjectNotFound as exc:
-        raise _Help(NOT_FOUND, str(exc), location=target) from None
+    if look_first:
+        # A predicted spot the arm may not grasp at, but can look at: the prediction may be off by a few
+        # centimetres, so look once before asking for help; what is seen decides (re-centring checks it again).
+        seen = look_from(ctx, target, cfg.view_height_m, "first_look")
+        if seen is None:
+            raise _Help(check.reason, f"{check.message}; the object is not in view there either", location=target)
+        sighting, first = seen, True
+    else:
+        try:
+            sighting, first = find_object(ctx, target)
+        except ObjectNotFound as exc:
+            raise _Help(NOT_FOUND, str(exc), location=target) from None
     state["visible"] = first
     state["location"] = sighting.xy_m
     # --- re-centre, grasp, verify ----------------------------------------------------------------------------------
@@ -182,6 +195,8 @@ def _steps(ctx: RecoveryContext, predictor: EndPredictor, obs: DropObservation, 
         state["attempts"] = attempt
         try:
             return grasp_once(ctx, sighting, attempt)
+        except TargetUnreachable as exc:
+            raise _Help(exc.reason, str(exc), location=state["location"]) from None
         except GraspFailed as exc:
             last_error = str(exc)
             log.emit("grasp", ctx.now_s, attempt=attempt, phase="failed", error=last_error)
@@ -189,6 +204,15 @@ def _steps(ctx: RecoveryContext, predictor: EndPredictor, obs: DropObservation, 
             sighting = _look_again(ctx, sighting, state)
     raise _Help(GRASP_FAILED, f"{cfg.grasp_attempts} grasp attempts failed; last: {last_error}",
                 location=state["location"])
+
+
+def _viewable(ctx: RecoveryContext, xy, q_now) -> bool:
+    """Whether the wrist camera can look straight down at `xy` from the view height (an IK solution exists)."""
+    try:
+        ctx.kinematics.solve_view(np.asarray(xy, dtype=float), ctx.config.view_height_m, current_q=q_now)
+        return True
+    except IKFailed:
+        return False
 
 
 def _recentre_or_help(ctx: RecoveryContext, sighting: Sighting, state: dict) -> Sighting:

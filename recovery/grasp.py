@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from recovery.context import RecoveryContext, Sighting
-from recovery.errors import GraspFailed, IKFailed
+from recovery.errors import GraspFailed, IKFailed, TargetUnreachable
 from recovery.reachability import grasp_height_m
 
 
@@ -79,8 +79,9 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, z: float, yaws: lis
             return yaw, q_pre, q_grasp, q_lift
         except IKFailed as exc:
             last = exc
-    raise GraspFailed(f"no top-down grasp at ({xy[0]:.3f}, {xy[1]:.3f}, {z:.3f}) m for any of the yaws "
-                      f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg: {last}")
+    raise TargetUnreachable("out_of_reach", f"no top-down grasp at ({xy[0]:.3f}, {xy[1]:.3f}, {z:.3f}) m for any "
+                                            f"of the yaws {[round(float(np.degrees(y)), 1) for y in yaws]} deg: "
+                                            f"{last}")
 
 
 VERIFY_SAMPLES = 6
@@ -108,7 +109,8 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
     """One grasp attempt on the centred object.
 
     Raises:
-        GraspFailed: no grasp pose, the fingers closed on nothing, or the object slipped during the lift.
+        TargetUnreachable: no top-down grasp pose at the object for either edge yaw (reason "out_of_reach").
+        GraspFailed: the fingers closed on nothing, or the object slipped during the lift.
     """
     cfg = ctx.config
     xy = np.asarray(sighting.xy_m, dtype=float)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from recovery.context import RecoveryContext, Sighting
-from recovery.errors import IKFailed, ObjectNotFound
+from recovery.errors import IKFailed, ObjectNotFound, TargetUnreachable
 from recovery.reachability import check_spot, table_edge_distance_m
 
 
@@ -103,6 +103,8 @@ def centred(ctx: RecoveryContext, sighting: Sighting) -> bool:
 def recentre(ctx: RecoveryContext, sighting: Sighting) -> Sighting:
     """Servo the camera until the object is centred in the wrist image (see the module docstring).
 
+    Every sighting's position is checked by `recovery.reachability` first, the centred one included.
+
     Returns:
         the last sighting (centred, or the best after `servo_max_iterations` moves).
 
@@ -113,19 +115,16 @@ def recentre(ctx: RecoveryContext, sighting: Sighting) -> Sighting:
     cfg = ctx.config
     current = sighting
     for i in range(cfg.servo_max_iterations):
-        if centred(ctx, current):
-            ctx.log.emit("recentre", current.frame.time_s, iteration=i, centred=True, offset_px=current.offset_px,
-                         object_xy_m=current.xy_m)
-            return current
         check = check_spot(current.xy_m, ctx.kinematics, ctx.table, cfg, ctx.rest_height_m,
                            current_q=ctx.driver.joint_state().positions_rad)
-        ctx.log.emit("recentre", current.frame.time_s, iteration=i, centred=False, offset_px=current.offset_px,
+        done = centred(ctx, current)
+        ctx.log.emit("recentre", current.frame.time_s, iteration=i, centred=done, offset_px=current.offset_px,
                      object_xy_m=current.xy_m, reachable=check.ok, reason=check.reason)
         if not check.ok:
-            from recovery.errors import TargetUnreachable
-
             raise TargetUnreachable(check.reason, f"the object seen at ({current.xy_m[0]:.3f}, "
                                                   f"{current.xy_m[1]:.3f}) m: {check.message}")
+        if done:
+            return current
         ctx.mover.move_to(check.view_q, purpose="recentre")
         nxt = ctx.look("recentre")
         if nxt is None:

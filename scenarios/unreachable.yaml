@@ -6,8 +6,10 @@
 # 0.734 m at table height, its pre-grasp (recovery.approach_height_m = 0.10 m above the grasp) 0.721 m, and the
 # recovery also keeps recovery.reach_margin_m = 0.02 m from full stretch, so the top-down working reach is about
 # 0.70 m. Over seeds 0-399 the cube ends 0.704-0.757 m from the base axis (min 4 mm beyond the working reach; the
-# tests run seeds 0-11). The cube stays in the wrist view (the camera is 0.2 m above it), so no prediction is needed:
-# the target is its last detection, and the reachability check refuses it before the arm moves.
+# tests run seeds 0-5). The open fingers hide the falling cube from the wrist camera in most drops: the robot then
+# predicts (the release point for search-only), looks once at the predicted spot (it can look where it cannot grasp),
+# sees the cube and refuses it in the re-centring's reachability check; a cube the camera still sees is refused in
+# the plan step, before the arm moves.
 name: unreachable
 description: Cube let go at full stretch (0.729 m) just above the table; every end is beyond the top-down reach
 object:

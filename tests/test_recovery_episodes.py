@@ -54,8 +54,10 @@ def test_every_trial_asks_for_help_with_the_right_reason(name, reason):
             _assert_safe(r)
             assert (r.outcome, r.reason) == ("asked_for_help", reason), f"{name} seed {seed}: {r.extra['message']}"
             names = [e.name for e in r.recovery.events]
-            # Decided before the arm moved: no move before the ask for help, except the park after it.
-            assert names.index("ask_for_help") < names.index("move") if "move" in names else True
+            # The arm never went for a grasp: at most it looked (a lost object), then it asked and parked.
+            assert "grasp" not in names
+            before = r.recovery.events[:names.index("ask_for_help")]
+            assert {e.data["purpose"] for e in before if e.name == "move"} <= {"first_look", "recentre"}
             assert names[-4:] == ["ask_for_help", "move", "park", "done"]
             _assert_parked(runner, r)
             assert r.recovery.location_xy_m is not None and np.all(np.isfinite(r.recovery.location_xy_m))
@@ -138,9 +140,11 @@ def test_success_rate_regression_multimodal():
     assert sum(r.visible_at_predicted for r in lost) / max(1, len(lost)) >= 0.8
 
 
-def test_a_lost_object_is_predicted_by_the_model():
-    """The model path: the predictor's name and its end point reach the events (skipped without a checkpoint)."""
-    predictor = _model_or_skip()
+@pytest.mark.parametrize("model", ["b1", "multimodal"])
+def test_a_lost_object_is_predicted_by_the_model(model):
+    """The model path through `perception.predictor`: B1 needs no checkpoint; the multimodal model is skipped while
+    its checkpoint is not shipped."""
+    predictor = load_predictor(model) if model == "b1" else _model_or_skip()
     sc = load_scenario("cube_30cm")
     with TrialRunner(sc, predictor) as runner:
         r = runner.run(0)                                   # seed 0 leaves the wrist view
@@ -148,4 +152,6 @@ def test_a_lost_object_is_predicted_by_the_model():
     predict = next(e for e in r.recovery.events if e.name == "predict")
     assert predict.data["predictor"] == predictor.name and predict.data["source"] == predictor.name
     assert r.predicted_path_xy_m is not None and r.predicted_path_xy_m.shape == (135, 2)
+    assert np.allclose(r.predicted_end_xy_m, predict.data["end_xy_m"])
     _assert_safe(r)
+    assert r.outcome == "grasped", r.extra["message"]
