@@ -64,7 +64,7 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
 
 
 def _ends(model, data) -> np.ndarray:
-    out = model.forward_arrays(data.audio, data.observed_px, data.calibration)
+    out = model.forward_arrays(data.audio, data.observed_px, data.calibration, data.localisation)
     return model.decode(out, data.observed_px, data.calibration)[1]
 
 

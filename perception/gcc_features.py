@@ -144,3 +144,35 @@ def gcc_features(audio: np.ndarray, config: GccConfig | None = None) -> np.ndarr
         lags = np.concatenate([cc[..., -cfg.max_lag:], cc[..., :cfg.max_lag + 1]], axis=-1)
         gcc[active] = np.transpose(lags, (1, 0, 2))
     return np.concatenate([gcc.reshape(cfg.n_frames, -1), level.astype(np.float32)], axis=1)
+
+
+SPEED_OF_SOUND_MPS = 343.0
+
+
+def srp_matrix(mic_positions_m: np.ndarray, config: GccConfig, azimuths_rad: np.ndarray,
+               speed_of_sound_mps: float = SPEED_OF_SOUND_MPS) -> np.ndarray:
+    """(21 * lags, A) matrix that turns one frame's GCC-PHAT lags into its steered response power over azimuths.
+
+    SRP-PHAT for a far-field source in the table plane at azimuth a (world frame, seen from the array centre): the
+    mean over the 21 pairs of each pair's GCC at the pair's expected lag t_i - t_j = (m_j - m_i) . u(a) fs / c
+    (samples; the lag convention of `gcc_features`), linearly interpolated between the integer lags and clipped to
+    +-max_lag. A fixed linear map of the GCC features, built from the calibrated microphone positions.
+
+    Args:
+        mic_positions_m: (7, 3) microphone positions in channel order (world m).
+        config: the GCC settings (sample rate, max_lag).
+        azimuths_rad: (A,) steering directions (rad, counter-clockwise from world +x).
+    """
+    m = np.asarray(mic_positions_m, dtype=float)[:, :2]
+    u = np.stack([np.cos(azimuths_rad), np.sin(azimuths_rad)], axis=1)            # (A, 2)
+    W = np.zeros((len(PAIRS), config.n_lags, len(azimuths_rad)))
+    for p, (i, j) in enumerate(PAIRS):
+        lag = np.clip((u @ (m[j] - m[i])) * config.sample_rate / speed_of_sound_mps, -config.max_lag,
+                      config.max_lag) + config.max_lag                            # (A,) index into -L..L
+        lo = np.floor(lag).astype(int)
+        frac = lag - lo
+        hi = np.minimum(lo + 1, config.n_lags - 1)
+        cols = np.arange(len(azimuths_rad))
+        W[p, lo, cols] += 1.0 - frac
+        W[p, hi, cols] += frac
+    return (W / len(PAIRS)).reshape(len(PAIRS) * config.n_lags, len(azimuths_rad)).astype(np.float32)

@@ -67,6 +67,8 @@ class TrainData:
     end_xy_m: np.ndarray
     calibration: Calibration
     seeds: np.ndarray
+    localisation: np.ndarray | None = None
+    localisation_names: list | None = None
 
     @classmethod
     def load(cls, ds: ObservationDataset, model: NetworkModel, progress: bool = True) -> "TrainData":
@@ -74,15 +76,25 @@ class TrainData:
         if model.feature_name is not None:
             audio = cached_features(ds, model.feature_name, model.feature_config(), model.audio_feature,
                                     progress=progress)
+        loc = names = None
+        if model.localisation is not None:
+            from perception.models import b6
+
+            impacts = b6.dataset_impacts(ds, model.localisation.config.localiser, progress=progress)
+            loc, names, *_ = b6.design_matrix(impacts, ds.observed_px(), ds.calibration, model.localisation.config)
         return cls(audio, ds.observed_px(), ds.complete_px(), ds.end_xy_m(), ds.calibration,
-                   np.asarray(ds.seeds))
+                   np.asarray(ds.seeds), loc, names)
 
     def __len__(self) -> int:
         return len(self.observed_px)
 
     def subset(self, index: np.ndarray) -> "TrainData":
         return TrainData(None if self.audio is None else self.audio[index], self.observed_px[index],
-                         self.complete_px[index], self.end_xy_m[index], self.calibration, self.seeds[index])
+                         self.complete_px[index], self.end_xy_m[index], self.calibration, self.seeds[index],
+                         None if self.localisation is None else self.localisation[index], self.localisation_names)
+
+    def localisation_rows(self, index) -> np.ndarray | None:
+        return None if self.localisation is None else self.localisation[index]
 
 
 @dataclass
@@ -106,7 +118,7 @@ def end_errors_cm(model: NetworkModel, data: TrainData, batch_size: int = 64) ->
     for i in range(0, len(data), batch_size):
         sl = slice(i, i + batch_size)
         audio = None if data.audio is None else data.audio[sl]
-        out = model.forward_arrays(audio, data.observed_px[sl], data.calibration)
+        out = model.forward_arrays(audio, data.observed_px[sl], data.calibration, data.localisation_rows(sl))
         ends.append(model.decode(out, data.observed_px[sl], data.calibration)[1])
     if not ends:
         return np.zeros(0)
@@ -122,6 +134,8 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
     """
     torch.manual_seed(recipe.seed)
     rng = np.random.default_rng(recipe.seed)
+    if model.localisation is not None and model.localisation.mean is None:
+        model.localisation.fit(train.localisation, train.localisation_names)   # training statistics only
     net = model.net
     opt = torch.optim.Adam(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(recipe.milestones),
@@ -154,7 +168,8 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
                 if len(idx) < 2 and len(order) > 1:      # BatchNorm needs two samples; the last stray one waits
                     continue
                 audio = None if train.audio is None else train.audio[idx]
-                out = net(*model.make_inputs(audio, train.observed_px[idx], train.calibration))
+                out = net(*model.make_inputs(audio, train.observed_px[idx], train.calibration,
+                                             train.localisation_rows(idx)))
                 loss = model.loss(out, targets[idx])
                 opt.zero_grad()
                 loss.backward()

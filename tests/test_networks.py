@@ -52,6 +52,28 @@ def test_gcc_lags_match_the_array_geometry():
             assert lag == delays[i] - delays[j], (azimuth_deg, i, j)
 
 
+def test_steered_response_peaks_at_the_source_azimuth():
+    """SRP-PHAT from the GCC frames (the fixed map built from the microphone positions) points at the source,
+    within the 3° grid and the whole-sample delays of the synthetic clip."""
+    from sim.audio.config import MicArrayConfig
+    from sim.audio.mic_array import mic_positions_m
+
+    from perception.gcc_features import srp_matrix
+    from perception.models.inputs import SRP_AZIMUTHS_RAD
+
+    for yaw_deg in (0.0, 40.0):
+        mics = mic_positions_m(MicArrayConfig(yaw_deg=yaw_deg, channel_order=(0, 2, 1, 3, 5, 4, 6)))
+        W = srp_matrix(mics, GccConfig(), SRP_AZIMUTHS_RAD)
+        for azimuth_deg in (37.0, 100.0, 211.0, 300.0):
+            u = np.array([np.cos(np.radians(azimuth_deg)), np.sin(np.radians(azimuth_deg)), 0.0])
+            arrival = -(mics @ u) / SPEED_OF_SOUND * FS
+            f = gcc_features(_impact_clip(np.round(arrival - arrival.min()).astype(int)))
+            n = W.shape[0]
+            k = int(np.argmax(f[:, n:n + 7].mean(axis=1)))
+            found = np.degrees(SRP_AZIMUTHS_RAD[int(np.argmax(f[k, :n] @ W))])
+            assert abs((found - azimuth_deg + 180.0) % 360.0 - 180.0) <= 4.5, (yaw_deg, azimuth_deg, found)
+
+
 def test_gcc_features_do_not_depend_on_the_recording_lead():
     """The audio starts a random time before the release: the onset-aligned features must not move with it."""
     a = _impact_clip([0, 3, 5, 2, 0, 1, 4], onset=30000)
@@ -101,6 +123,8 @@ def test_every_network_trains_saves_and_reloads(name, tiny_dataset, tmp_path):
 
     train_ds, val_ds = ObservationDataset(tiny_dataset, "train"), ObservationDataset(tiny_dataset, "val")
     recipe = Recipe(epochs=2, batch_size=4, seed=3)
+    if name == "b2":   # the waveform CNN is the slowest network: one epoch is enough to check the loop
+        recipe = Recipe(epochs=1, batch_size=4, seed=3)
 
     def train_once():
         torch.manual_seed(recipe.seed)
@@ -110,7 +134,7 @@ def test_every_network_trains_saves_and_reloads(name, tiny_dataset, tmp_path):
         return model, result, val
 
     model, result, val = train_once()
-    assert len(result.log) == 2 and all(np.isfinite(r["train_loss"]) for r in result.log)
+    assert len(result.log) == recipe.epochs and all(np.isfinite(r["train_loss"]) for r in result.log)
     assert result.best_val_tde_cm == min(r["val_tde_cm"] for r in result.log)
     assert result.best_val_tde_cm == pytest.approx(float(np.mean(end_errors_cm(model, val))), rel=1e-5)
     path = save_checkpoint(tmp_path / f"{name}.pt", model, {"seed": recipe.seed})

@@ -3,10 +3,10 @@
 Shapes: B = batch, T = audio frames, 65 observed points, 70 post points, 135 = 65 + 70.
 
 - `GccAudioEncoder`: the default audio branch over GCC-PHAT frames (perception.gcc_features): a per-frame projection
-  of the 21 pair correlations and the 7 levels, two 1-D convolutions over time (the first with stride 2), a BiGRU,
-  and attention pooling with a few learned queries -> (B, T', 128) sequence and (B, pooled) summary.
-- `TrackEncoder`: the default trajectory branch over the observed track on the table plane: a GRU over the 65 steps
-  plus a linear read of the whole track -> (B, 256).
+  of the 21 pair correlations and the 7 levels, three 1-D convolutions over time (the first with stride 2), and
+  attention pooling with a few learned queries -> (B, T', width) sequence and (B, pooled) summary.
+- `TrackEncoder`: the default trajectory branch over the observed track on the table plane: MLPs over the whole
+  track and over its last points -> (B, 256).
 - `StepDecoder`: the per-step decoder: a context vector and a learned embedding per output step through a small MLP
   -> (B, steps, 2).
 - `PaperAudioEncoder`: the authors' Conv3d audio branch (shared/facts/paper.md), for the `paper` configuration.
@@ -21,54 +21,65 @@ N_CHANNELS = 7
 
 
 class GccAudioEncoder(nn.Module):
-    """(B, T, 21 * lags + 7) GCC-PHAT frames -> sequence (B, ceil(T / 2), 2 * gru_hidden), summary (B, heads * 2 gru).
+    """(B, T, 21 * lags + 7 [+ n_srp]) GCC-PHAT frames [and their steered response over n_srp azimuths] ->
+    sequence (B, ceil(T / 2), width), summary (B, heads * width).
+
+    A per-frame projection of the 21 pair correlations, the 7 levels and the steered response, three 1-D convolutions over time (the
+    first with stride 2, the last dilated: a receptive field of about 100 ms, a few impacts), and attention pooling
+    with `heads` learned queries. No recurrent layer: on a CPU a GRU over the frames costs most of a training step.
 
     Args:
         n_lags: lags per pair in the features (2 * max_lag + 1).
-        width: channels of the per-frame projection and the convolutions.
-        gru_hidden: hidden size of each direction of the BiGRU.
+        width: channels of the projection and the convolutions.
         heads: learned attention-pooling queries.
         dropout: dropout after the projection.
     """
 
-    def __init__(self, n_lags: int, width: int = 96, gru_hidden: int = 64, heads: int = 4, dropout: float = 0.1):
+    def __init__(self, n_lags: int, n_srp: int = 0, width: int = 96, heads: int = 4, dropout: float = 0.1):
         super().__init__()
         self.n_gcc = N_PAIRS * n_lags
-        self.gcc_proj = nn.Linear(self.n_gcc, width - 16)
+        self.n_srp = n_srp
+        srp_width = 32 if n_srp else 0
+        self.gcc_proj = nn.Linear(self.n_gcc, width - 16 - srp_width)
         self.level_proj = nn.Linear(N_CHANNELS, 16)
+        self.srp_proj = nn.Linear(n_srp, srp_width) if n_srp else None
         self.norm = nn.LayerNorm(width)
         self.drop = nn.Dropout(dropout)
         self.conv1 = nn.Conv1d(width, width, kernel_size=5, stride=2, padding=2)
         self.conv2 = nn.Conv1d(width, width, kernel_size=5, padding=2)
-        self.gru = nn.GRU(width, gru_hidden, batch_first=True, bidirectional=True)
-        self.attn = nn.Linear(2 * gru_hidden, heads)
-        self.out_dim = heads * 2 * gru_hidden
-        self.seq_dim = 2 * gru_hidden
+        self.conv3 = nn.Conv1d(width, width, kernel_size=5, padding=4, dilation=2)
+        self.attn = nn.Conv1d(width, heads, kernel_size=1)
+        self.out_dim = heads * width
+        self.seq_dim = width
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        gcc, level = x[..., :self.n_gcc], x[..., self.n_gcc:]
-        h = torch.cat([self.gcc_proj(gcc), self.level_proj(level)], dim=-1)
-        h = self.drop(torch.relu(self.norm(h)))                   # (B, T, width)
-        h = torch.relu(self.conv1(h.transpose(1, 2)))             # (B, width, T')
+        n_level = self.n_gcc + N_CHANNELS
+        parts = [self.gcc_proj(x[..., :self.n_gcc]), self.level_proj(x[..., self.n_gcc:n_level])]
+        if self.srp_proj is not None:
+            parts.append(self.srp_proj(x[..., n_level:n_level + self.n_srp]))
+        h = self.drop(torch.relu(self.norm(torch.cat(parts, dim=-1)))).transpose(1, 2)  # (B, width, T)
+        h = torch.relu(self.conv1(h))                              # (B, width, T')
         h = h + torch.relu(self.conv2(h))
-        seq, _ = self.gru(h.transpose(1, 2))                      # (B, T', 2 gru)
-        w = torch.softmax(self.attn(seq), dim=1)                  # (B, T', heads)
-        pooled = torch.einsum("bth,btc->bhc", w, seq).flatten(1)  # (B, heads * 2 gru)
-        return seq, pooled
+        h = h + torch.relu(self.conv3(h))
+        w = torch.softmax(self.attn(h), dim=2)                     # (B, heads, T')
+        pooled = torch.einsum("bht,bct->bhc", w, h).flatten(1)     # (B, heads * width)
+        return h.transpose(1, 2), pooled
 
 
 class TrackEncoder(nn.Module):
-    """(B, 65, F) observed track features -> (B, out_dim): GRU final state + a linear read of the whole track."""
+    """(B, 65, F) observed track features -> (B, out_dim): an MLP over the whole track and one over its last
+    `tail` points (where the object left the view, at full weight)."""
 
-    def __init__(self, n_in: int, n_steps: int = 65, hidden: int = 128):
+    def __init__(self, n_in: int, n_steps: int = 65, hidden: int = 128, tail: int = 8):
         super().__init__()
-        self.gru = nn.GRU(n_in, hidden, batch_first=True)
-        self.flat = nn.Linear(n_steps * n_in, hidden)
+        self.tail = tail
+        self.whole = nn.Sequential(nn.Linear(n_steps * n_in, 2 * hidden), nn.ReLU(), nn.Linear(2 * hidden, hidden),
+                                   nn.ReLU())
+        self.last = nn.Sequential(nn.Linear(tail * n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.out_dim = 2 * hidden
 
     def forward(self, track: torch.Tensor) -> torch.Tensor:
-        _, h = self.gru(track)
-        return torch.cat([h[-1], torch.relu(self.flat(track.flatten(1)))], dim=-1)
+        return torch.cat([self.whole(track.flatten(1)), self.last(track[:, -self.tail:].flatten(1))], dim=-1)
 
 
 class StepDecoder(nn.Module):

@@ -4,12 +4,12 @@ Every network maps model inputs (built by `perception.models.inputs`) to traject
 
 | network | inputs | output |
 | --- | --- | --- |
-| `MultimodalNet` (default) | GCC frames (B, T, D), track (B, 65, 4) | (B, 70, 2) post points, table plane, rel. to the last observed point |
+| `MultimodalNet` (default) | GCC + SRP frames (B, T, D), track (B, 65, 7) | (B, 70, 2) post points, table plane, rel. to the last observed point |
 | `PaperMultimodalNet` | spectrograms (B, 559, 257, 14), relative normalised track (B, 65, 2) | (B, 135, 2) in [0, 1] |
 | `B2DelayCNN` | waveform crop (B, S, 7) | (B, 135, 2) table plane, rel. to the reference point |
-| `B3SocialLite` | track (B, 65, 4) | (B, 70, 2) rel. to the last observed point |
-| `B4SeldLite` | GCC frames | (B, 135, 2) rel. to the reference point |
-| `B5Fusion` | GCC frames, track | (B, 70, 2) rel. to the last observed point |
+| `B3SocialLite` | track (B, 65, 7) | (B, 70, 2) rel. to the last observed point |
+| `B4SeldLite` | GCC + SRP frames | (B, 135, 2) rel. to the reference point |
+| `B5Fusion` | GCC + SRP frames, track | (B, 70, 2) rel. to the last observed point |
 
 Table-plane outputs are in units of `perception.models.inputs.XY_SCALE_M` (0.1 m).
 """
@@ -28,25 +28,35 @@ COMPLETE = 135
 class MultimodalNet(nn.Module):
     """The default multimodal network: audio encoder, trajectory encoder, fusion, per-step decoder.
 
-    The audio encoder reads GCC-PHAT frames (where each impact came from, and when); the trajectory encoder reads the
-    observed track on the table plane; their summaries are fused by an MLP into one context, and a per-step decoder
+    The audio encoder reads GCC-PHAT frames and their steered response (where each impact came from, and when); the
+    trajectory encoder reads the observed track on the table plane; with `n_localisation`, a third branch reads the
+    classical per-impact localisation features (bearings, triangulation with the track line, timing, levels); their
+    summaries are fused by an MLP into one context, and a per-step decoder
     turns the context and a learned embedding of each of the 70 unseen steps into that step's position. The 65
     observed points complete the 135-point trajectory as they were observed.
     """
 
-    def __init__(self, n_lags: int, track_features: int = 4, width: int = 96, fusion: int = 256,
-                 dropout: float = 0.1):
+    def __init__(self, n_lags: int, n_srp: int = 0, track_features: int = 7, width: int = 96, fusion: int = 256,
+                 dropout: float = 0.1, n_localisation: int = 0):
         super().__init__()
-        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.audio = GccAudioEncoder(n_lags, n_srp, width=width, dropout=dropout)
         self.track = TrackEncoder(track_features)
-        self.fusion = nn.Sequential(nn.Linear(self.audio.out_dim + self.track.out_dim, fusion), nn.ReLU(),
+        self.localisation = None
+        extra = 0
+        if n_localisation:
+            extra = 128
+            self.localisation = nn.Sequential(nn.Linear(n_localisation, 128), nn.ReLU(), nn.Dropout(dropout),
+                                              nn.Linear(128, extra), nn.ReLU())
+        self.fusion = nn.Sequential(nn.Linear(self.audio.out_dim + self.track.out_dim + extra, fusion), nn.ReLU(),
                                     nn.Dropout(dropout), nn.Linear(fusion, fusion), nn.ReLU())
         self.decoder = StepDecoder(fusion, POST, dropout=dropout)
 
-    def forward(self, audio: torch.Tensor, track: torch.Tensor) -> torch.Tensor:
+    def forward(self, audio: torch.Tensor, track: torch.Tensor, localisation: torch.Tensor | None = None):
         _, a = self.audio(audio)
-        v = self.track(track)
-        return self.decoder(self.fusion(torch.cat([a, v], dim=-1)))
+        parts = [a, self.track(track)]
+        if self.localisation is not None:
+            parts.append(self.localisation(localisation))
+        return self.decoder(self.fusion(torch.cat(parts, dim=-1)))
 
 
 class PaperMultimodalNet(nn.Module):
@@ -114,11 +124,12 @@ class B3SocialLite(nn.Module):
     """B3, Social-GAN-lite: 2-D points embedded to 64, LSTM encoder (64), LSTM decoder (128) that predicts the step
     between consecutive positions for the 70 unseen points, recursively from the last observed point.
 
-    Our track features carry 4 numbers per point (the table-plane position relative to the reference point and to
-    the last observed point, `perception.models.inputs.track_features`); the embedding reads all 4.
+    Our track features carry 7 numbers per point (the table-plane position relative to the reference point and to
+    the last observed point, and its direction and distance from the microphone array,
+    `perception.models.inputs.track_features`); the embedding reads all 7.
     """
 
-    def __init__(self, track_features: int = 4, embed: int = 64, enc_hidden: int = 64, dec_hidden: int = 128):
+    def __init__(self, track_features: int = 7, embed: int = 64, enc_hidden: int = 64, dec_hidden: int = 128):
         super().__init__()
         self.embed = nn.Linear(track_features, embed)
         self.encoder = nn.LSTM(embed, enc_hidden, batch_first=True)
@@ -137,7 +148,7 @@ class B3SocialLite(nn.Module):
         h = torch.tanh(self.init_h(h_enc))
         c = torch.zeros_like(h)
         pos = torch.zeros(track.shape[0], 2, dtype=track.dtype)          # last observed point = origin
-        step = track[:, -1, 2:] - track[:, -2, 2:]                       # last observed step
+        step = track[:, -1, 2:4] - track[:, -2, 2:4]                     # last observed step
         out = []
         for _ in range(POST):
             h, c = self.decoder(torch.relu(self.step_embed(step)), (h, c))
@@ -150,9 +161,9 @@ class B3SocialLite(nn.Module):
 class B4SeldLite(nn.Module):
     """B4, SELDnet-lite: the multimodal model's audio branch alone, straight to the per-step trajectory decoder."""
 
-    def __init__(self, n_lags: int, width: int = 96, dropout: float = 0.1):
+    def __init__(self, n_lags: int, n_srp: int = 0, width: int = 96, dropout: float = 0.1):
         super().__init__()
-        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.audio = GccAudioEncoder(n_lags, n_srp, width=width, dropout=dropout)
         self.decoder = StepDecoder(self.audio.out_dim, COMPLETE, dropout=dropout)
 
     def forward(self, audio: torch.Tensor) -> torch.Tensor:
@@ -161,13 +172,13 @@ class B4SeldLite(nn.Module):
 
 
 class B5Fusion(nn.Module):
-    """B5: B3's encoder output and B4's GRU output (attention-pooled) fused by one linear layer, reshaped to the
-    70 unseen points."""
+    """B5: B3's encoder output and B4's audio-encoder output (attention-pooled) fused by one linear layer, reshaped
+    to the 70 unseen points."""
 
-    def __init__(self, n_lags: int, track_features: int = 4, width: int = 96, dropout: float = 0.1):
+    def __init__(self, n_lags: int, n_srp: int = 0, track_features: int = 7, width: int = 96, dropout: float = 0.1):
         super().__init__()
         self.social = B3SocialLite(track_features)
-        self.audio = GccAudioEncoder(n_lags, width=width, dropout=dropout)
+        self.audio = GccAudioEncoder(n_lags, n_srp, width=width, dropout=dropout)
         self.fuse = nn.Linear(self.social.enc_hidden + self.audio.out_dim, POST * 2)
 
     def forward(self, audio: torch.Tensor, track: torch.Tensor) -> torch.Tensor:

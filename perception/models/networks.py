@@ -6,12 +6,12 @@ audio representation and which output parameterisation:
 
 | name | audio | track | output |
 | --- | --- | --- | --- |
-| multimodal (`default`) | GCC-PHAT frames | table plane | 70 post points rel. to the last observed point |
+| multimodal (`default`) | GCC-PHAT frames + their steered response | table plane + polar about the array | 70 post points rel. to the last observed point |
 | multimodal (`paper`) | the authors' spectrograms | relative, min-max normalised px | 135 normalised px |
 | b2 | 24 kHz waveform crop | - | 135 points rel. to the reference point |
-| b3 | - | table plane | 70 post points rel. to the last observed point |
-| b4 | GCC-PHAT frames | - | 135 points rel. to the reference point |
-| b5 | GCC-PHAT frames | table plane | 70 post points rel. to the last observed point |
+| b3 | - | table plane + polar | 70 post points rel. to the last observed point |
+| b4 | GCC-PHAT frames + steered response | - | 135 points rel. to the reference point |
+| b5 | GCC-PHAT frames + steered response | table plane + polar | 70 post points rel. to the last observed point |
 
 Models that take the observed track as exact (post-point outputs) return the 65 observed points as observed; the
 audio-only models predict all 135. The end location is the last predicted point on the table plane.
@@ -36,6 +36,74 @@ CONFIGS = ("default", "paper")
 END_WEIGHT = 10.0   # the end point's weight in the trajectory loss: the displacement error is measured there
 
 
+class LocalisationInput:
+    """The classical acoustic-localisation features as a network input (the default multimodal model).
+
+    The same per-drop features as B6's (`perception.models.b6.design_matrix`: impact bearings from GCC-PHAT
+    plane-wave fits, their triangulation with the track line, impact timing and levels, track kinematics), computed
+    from the Observation and the Calibration only, standardised with the training split's mean and standard
+    deviation; a missing value (e.g. no well-localised impact) becomes 0 plus a missing-indicator input.
+
+    Args:
+        b6_config: `perception.models.b6.B6Config.to_dict()` (the localiser settings).
+        names: feature names. mean, std: (F,) training statistics (None until `fit`).
+    """
+
+    def __init__(self, b6_config: dict | None = None, names=None, mean=None, std=None):
+        from perception.models import b6
+
+        self.config = b6.B6Config.from_dict(b6_config) if b6_config else b6.B6Config()
+        self.names = list(names) if names is not None else None
+        self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
+        self.std = None if std is None else np.asarray(std, dtype=np.float64)
+
+    N_FEATURES = 75    # len(b6 design-matrix features); checked in `fit`
+
+    @property
+    def n_inputs(self) -> int:
+        return 2 * (len(self.names) if self.names is not None else self.N_FEATURES)
+
+    def impacts(self, observation: Observation) -> np.ndarray:
+        from perception.models import b6
+
+        return b6.impact_array(observation, self.config.localiser)
+
+    def raw(self, impacts: np.ndarray, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
+        from perception.models import b6
+
+        X, names, *_ = b6.design_matrix(impacts, observed_px, calibration, self.config)
+        if self.names is not None and names != self.names:
+            raise ValueError("the localisation features differ from those the model was trained with")
+        return X
+
+    def fit(self, X: np.ndarray, names: list[str]) -> None:
+        if X.shape[1] != self.N_FEATURES:
+            raise ValueError(f"{X.shape[1]} localisation features, the network is built for {self.N_FEATURES}")
+        self.names = list(names)
+        self.mean = np.nanmean(X, axis=0)
+        self.std = np.nanstd(X, axis=0)
+        self.mean[~np.isfinite(self.mean)] = 0.0
+        self.std[~(self.std > 1e-12)] = 1.0
+
+    def standardise(self, X: np.ndarray) -> np.ndarray:
+        if self.mean is None:
+            raise ValueError("localisation statistics not fitted (LocalisationInput.fit)")
+        z = (np.asarray(X, dtype=np.float64) - self.mean) / self.std
+        missing = ~np.isfinite(z)
+        z[missing] = 0.0
+        return np.concatenate([np.clip(z, -6.0, 6.0), missing], axis=1).astype(np.float32)
+
+    def to_dict(self) -> dict:
+        return {"b6_config": self.config.to_dict(), "names": self.names,
+                "mean": None if self.mean is None else self.mean.tolist(),
+                "std": None if self.std is None else self.std.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict | None) -> "LocalisationInput":
+        data = data or {}
+        return cls(data.get("b6_config"), data.get("names"), data.get("mean"), data.get("std"))
+
+
 class NetworkModel(EndPointModel):
     """A torch network with its input and output transforms (see the module docstring).
 
@@ -50,10 +118,12 @@ class NetworkModel(EndPointModel):
 
     audio_kind: str | None = "gcc"     # 'gcc', 'wave', 'paper' or None
     takes_track: bool = True
+    uses_localisation: bool = False    # the classical per-impact localisation features (`LocalisationInput`)
     output_kind: str = "post"          # 'post' (rel. to the last observed point), 'complete' (rel. to ref), 'paper'
 
     def __init__(self, config: str = "default", ref_xy=(0.5, 0.0), gcc: GccConfig | None = None,
-                 normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None):
+                 normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None,
+                 localisation: dict | None = None):
         if config not in CONFIGS:
             raise ValueError(f"config {config!r} is not valid; choose one of {', '.join(CONFIGS)}")
         if config == "paper" and self.name != "multimodal":
@@ -66,8 +136,10 @@ class NetworkModel(EndPointModel):
         self.training = {}
         if config == "paper":
             self.audio_kind, self.output_kind = "paper", "paper"
+            self.uses_localisation = False
             if normalizer is None:
                 raise ValueError("the 'paper' configuration needs the dataset's track normaliser")
+        self.localisation = LocalisationInput.from_dict(localisation) if self.uses_localisation else None
         self.net = self.build_net()
         if state_dict is not None:
             self.net.load_state_dict(state_dict)
@@ -81,7 +153,7 @@ class NetworkModel(EndPointModel):
     @property
     def feature_name(self) -> str | None:
         """Name of the per-drop audio feature (for the training cache), None for track-only models."""
-        return {"gcc": "gcc", "wave": "wave24k", "paper": "paper-spectrogram", None: None}[self.audio_kind]
+        return {"gcc": "gcc", "wave": "wave24k", "paper": "paper_spectrogram", None: None}[self.audio_kind]
 
     def feature_config(self) -> dict:
         if self.audio_kind == "paper":
@@ -98,10 +170,23 @@ class NetworkModel(EndPointModel):
             return audio_features(observation.audio, AudioFeatureConfig.paper()).astype(np.float16)
         return None
 
-    def make_inputs(self, audio: np.ndarray | None, observed_px: np.ndarray, calibration: Calibration) -> list:
-        """The network's input tensors for a batch: audio (B, ...) features, observed (B, 65, 2) wrist px."""
+    def localisation_raw(self, observations: Sequence[Observation], observed_px: np.ndarray,
+                         calibration: Calibration) -> np.ndarray | None:
+        """(B, F) raw classical localisation features of a batch (None when the model does not use them)."""
+        if self.localisation is None:
+            return None
+        impacts = np.stack([self.localisation.impacts(o) for o in observations])
+        return self.localisation.raw(impacts, observed_px, calibration)
+
+    def make_inputs(self, audio: np.ndarray | None, observed_px: np.ndarray, calibration: Calibration,
+                    localisation: np.ndarray | None = None) -> list:
+        """The network's input tensors for a batch: audio (B, ...) features, observed (B, 65, 2) wrist px, raw
+        localisation features (B, F) for the models that use them."""
         out = []
-        if self.audio_kind is not None:
+        if self.audio_kind == "gcc":
+            a = np.asarray(audio, dtype=np.float32)
+            out.append(torch.from_numpy(np.concatenate([a, mi.srp_frames(a, calibration, self.gcc)], axis=-1)))
+        elif self.audio_kind is not None:
             out.append(torch.from_numpy(np.asarray(audio, dtype=np.float32)))
         if self.takes_track:
             if self.config == "paper":
@@ -109,6 +194,10 @@ class NetworkModel(EndPointModel):
                 out.append(torch.from_numpy(rel.astype(np.float32)))
             else:
                 out.append(torch.from_numpy(mi.track_features(observed_px, calibration, self.ref_xy)))
+        if self.localisation is not None:
+            if localisation is None:
+                raise ValueError(f"{self.name} needs its localisation features")
+            out.append(torch.from_numpy(self.localisation.standardise(localisation)))
         return out
 
     # --- outputs ------------------------------------------------------------------------------------------------
@@ -148,10 +237,12 @@ class NetworkModel(EndPointModel):
         return calibration.xy_to_wrist_px(xy.reshape(-1, 2)).reshape(xy.shape), xy[:, -1]
 
     # --- EndPointModel ------------------------------------------------------------------------------------------
-    def forward_arrays(self, audio, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
+    def forward_arrays(self, audio, observed_px: np.ndarray, calibration: Calibration,
+                       localisation: np.ndarray | None = None) -> np.ndarray:
         self.net.eval()
         with torch.no_grad():
-            return self.net(*self.make_inputs(audio, observed_px, calibration)).numpy().astype(np.float64)
+            inputs = self.make_inputs(audio, observed_px, calibration, localisation)
+            return self.net(*inputs).numpy().astype(np.float64)
 
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
         if not observations:
@@ -161,21 +252,23 @@ class NetworkModel(EndPointModel):
                 raise ObservationError(f"expected Observations, got {type(o).__name__}")
         observed = np.stack([o.observed_px for o in observations])
         audio = np.stack([self.audio_feature(o) for o in observations]) if self.audio_kind else None
-        out = self.forward_arrays(audio, observed, calibration)
+        loc = self.localisation_raw(observations, observed, calibration)
+        out = self.forward_arrays(audio, observed, calibration, loc)
         traj, end = self.decode(out, observed, calibration)
         return [Prediction(t, e) for t, e in zip(traj, end)]
 
     def state(self) -> dict[str, Any]:
         return {"config": self.config, "ref_xy": self.ref_xy.tolist(), "gcc": self.gcc.to_dict(),
                 "normalizer": None if self.normalizer is None else self.normalizer.to_dict(),
-                "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict()}
+                "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict(),
+                "localisation": None if self.localisation is None else self.localisation.to_dict()}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "NetworkModel":
         norm = state.get("normalizer")
         return cls(state["config"], state["ref_xy"], GccConfig.from_dict(state["gcc"]),
                    TrackNormalizer.from_dict(norm) if norm else None, state.get("net_kwargs", {}),
-                   state["state_dict"])
+                   state["state_dict"], state.get("localisation"))
 
     def describe(self) -> str:
         return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters)"
@@ -184,11 +277,13 @@ class NetworkModel(EndPointModel):
 @register
 class MultimodalModel(NetworkModel):
     name = "multimodal"
+    uses_localisation = True
 
     def build_net(self):
         if self.config == "paper":
             return nets.PaperMultimodalNet()
-        return nets.MultimodalNet(self.gcc.n_lags, **self.net_kwargs)
+        return nets.MultimodalNet(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD),
+                                  n_localisation=self.localisation.n_inputs, **self.net_kwargs)
 
 
 @register
@@ -222,7 +317,7 @@ class B4Model(NetworkModel):
     uses_track = False
 
     def build_net(self):
-        return nets.B4SeldLite(self.gcc.n_lags, **self.net_kwargs)
+        return nets.B4SeldLite(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD), **self.net_kwargs)
 
 
 @register
@@ -230,7 +325,7 @@ class B5Model(NetworkModel):
     name = "b5"
 
     def build_net(self):
-        return nets.B5Fusion(self.gcc.n_lags, **self.net_kwargs)
+        return nets.B5Fusion(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD), **self.net_kwargs)
 
 
 NETWORK_MODELS = ("multimodal", "b2", "b3", "b4", "b5")

@@ -1,0 +1,60 @@
+"""Milliseconds per prediction of every model, features included, on one thread.
+
+    python bench/inference.py [--data data/S] [--split test] [--drops 40] [--checkpoints checkpoints/]
+
+For B1 and every checkpoint in the folder: the median and 90th percentile wall time of `model.predict(observation,
+calibration)` over `--drops` drops (each drop's audio features are computed inside the call, as on the robot; the
+drop files are read before timing). One thread for torch and the numeric libraries (set before they are imported).
+Target for the default multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", type=Path, default=Path("data/S"))
+    p.add_argument("--split", default="test")
+    p.add_argument("--drops", type=int, default=40)
+    p.add_argument("--checkpoints", type=Path, default=None, help="default: the shipped checkpoints")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    from perception.checkpoint import checkpoints_dir, load_checkpoint
+    from perception.models import load_all
+    from perception.observation import ObservationDataset
+
+    folder = args.checkpoints or checkpoints_dir()
+    if not args.data.is_dir():
+        print(f"error: --data {args.data}: no such dataset folder (generate it: docs/datasets.md)", file=sys.stderr)
+        return 2
+    ds = ObservationDataset(args.data, args.split)
+    n = min(args.drops, len(ds))
+    obs = [ds.observation(i) for i in range(n)]
+    models = [load_all()["b1"]()] + [load_checkpoint(f) for f in sorted(folder.glob("*.pt"))]
+    print(f"{n} drops of {args.data} ({args.split}), one thread, features included")
+    print(f"{'model':<12} {'median ms':>10} {'p90 ms':>8}   description")
+    for model in models:
+        model.predict(obs[0], ds.calibration)            # warm-up (lazy imports, allocator)
+        times = []
+        for o in obs:
+            t0 = time.perf_counter()
+            model.predict(o, ds.calibration)
+            times.append(1e3 * (time.perf_counter() - t0))
+        print(f"{model.name:<12} {np.median(times):>10.2f} {np.percentile(times, 90):>8.2f}   {model.describe()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
