@@ -3,7 +3,8 @@ model-input types refuse bad shapes and non-finite values with messages that nam
 
 Every registered model is checked (`perception.models.load_all()`): a model is built from its shipped checkpoint
 (`checkpoints/<name>.pt`) when there is one, else by its module's `fit(train, val, config="tiny", seed=0, log=...)`
-on the tiny dataset's train split, else from its class with no arguments (models without training, e.g. B1).
+on the tiny dataset's train split (B6), else, for the networks, by one seeded epoch of `perception.training.fit`, else
+from its class with no arguments (models without training, e.g. B1).
 """
 from __future__ import annotations
 
@@ -49,16 +50,31 @@ def altered_dataset(tiny_dataset, tmp_path_factory):
 
 
 def _build(name: str, cls, train, val):
+    """A fitted instance of a registered model class: its shipped checkpoint, else a tiny fit."""
     shipped = checkpoints_dir() / f"{name}.pt"
     if shipped.is_file():
         return load_checkpoint(shipped, expect_model=name)
     module = sys.modules[cls.__module__]
     fit = getattr(module, "fit", None)
-    if callable(fit):
+    if callable(fit):                                   # module-level fit (B6)
         model, _ = fit(train, val, config="tiny", seed=0, log=lambda *a, **k: None, **(
             {"progress": False} if "progress" in inspect.signature(fit).parameters else {}))
         return model
-    return cls()
+    try:
+        from perception.models.networks import NetworkModel
+    except ImportError:
+        NetworkModel = None
+    if NetworkModel is not None and issubclass(cls, NetworkModel):   # the networks: one seeded epoch
+        import torch
+
+        from perception.training import Recipe, TrainData, fit as fit_net, reference_point
+
+        torch.manual_seed(0)
+        model = cls(ref_xy=reference_point(train.observed_px(), train.calibration))
+        fit_net(model, TrainData.load(train, model, False), None, Recipe(epochs=1, batch_size=4, seed=0),
+                progress=False)
+        return model
+    return cls()                                        # models without training (B1)
 
 
 def test_truth_fields_change_no_prediction(tiny_dataset, altered_dataset):
