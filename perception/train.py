@@ -29,8 +29,12 @@ def _error(msg: str) -> int:
 
 
 def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log_csv: Path | None,
-                  progress: bool = True, log=print):
-    """Train network `name` on `data_dir`'s train split (val for the best epoch); write and return the checkpoint."""
+                  progress: bool = True, log=print, ensemble: int = 1):
+    """Train network `name` on `data_dir`'s train split (val for the best epoch); write and return the checkpoint.
+
+    With `ensemble` K > 1, K copies are trained with seeds seed, seed + 1, ... (logs NAME.csv, NAME.s1.csv, ...)
+    and the checkpoint averages their outputs.
+    """
     import torch
 
     from perception.checkpoint import save_checkpoint
@@ -41,22 +45,43 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
 
     train_ds = ObservationDataset(data_dir, "train")
     val_ds = ObservationDataset(data_dir, "val")
-    torch.manual_seed(recipe.seed)
+    import dataclasses
+
+    import numpy as np
+
+    from perception.models.networks import NetworkModel
+    from perception.training import end_errors_cm
+
     observed = train_ds.observed_px()
     normalizer = train_ds.drops.normalizer if config == "paper" else None
-    model = MODELS[name](config=config, ref_xy=reference_point(observed, train_ds.calibration),
-                         normalizer=normalizer)
-    log(f"{model.describe()}: {len(train_ds)} train / {len(val_ds)} val drops of {data_dir}")
-    train = TrainData.load(train_ds, model, progress)
-    val = TrainData.load(val_ds, model, progress)
-    result = fit(model, train, val, recipe, progress=progress, log_csv=log_csv, log=log)
+    members, results = [], []
+    train = val = None
+    for k in range(ensemble):
+        r = dataclasses.replace(recipe, seed=recipe.seed + k)
+        torch.manual_seed(r.seed)
+        model = MODELS[name](config=config, ref_xy=reference_point(observed, train_ds.calibration),
+                             normalizer=normalizer)
+        if train is None:
+            log(f"{model.describe()}: {len(train_ds)} train / {len(val_ds)} val drops of {data_dir}")
+            train = TrainData.load(train_ds, model, progress)
+            val = TrainData.load(val_ds, model, progress)
+        csv_k = log_csv if (log_csv is None or k == 0) else log_csv.with_suffix(f".s{k}.csv")
+        result = fit(model, train, val, r, progress=progress, log_csv=csv_k, log=log)
+        log(f"seed {r.seed}: best epoch {result.best_epoch}, validation end error {result.best_val_tde_cm:.2f} cm, "
+            f"{result.seconds / 60:.1f} min")
+        members.append(model)
+        results.append(result)
+    model = members[0] if ensemble == 1 else NetworkModel.ensemble(members)
+    val_tde = float(np.mean(end_errors_cm(model, val)))
     info = {"dataset": str(data_dir), "scenario": train_ds.drops.scenario_name, "n_train": len(train),
-            "n_val": len(val), "recipe": recipe.to_dict(), "best_epoch": result.best_epoch,
-            "best_val_tde_cm": result.best_val_tde_cm, "seconds": result.seconds,
+            "n_val": len(val), "recipe": recipe.to_dict(), "ensemble": ensemble,
+            "seeds": [recipe.seed + k for k in range(ensemble)],
+            "best_epoch": [r.best_epoch for r in results] if ensemble > 1 else results[0].best_epoch,
+            "member_val_tde_cm": [r.best_val_tde_cm for r in results], "best_val_tde_cm": val_tde,
+            "seconds": sum(r.seconds for r in results),
             "command": "python -m perception.train " + " ".join(shlex.quote(a) for a in sys.argv[1:])}
     save_checkpoint(out, model, info)
-    log(f"best epoch {result.best_epoch}: validation end error {result.best_val_tde_cm:.2f} cm; "
-        f"{result.seconds / 60:.1f} min; wrote {out}")
+    log(f"validation end error {val_tde:.2f} cm ({model.describe()}); {info['seconds'] / 60:.1f} min; wrote {out}")
     return model, info
 
 
@@ -69,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--recipe", default="ours", help="ours or paper (networks; the paper configuration: paper)")
     p.add_argument("--epochs", type=int, default=None, help="override the recipe's epoch count")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ensemble", type=int, default=1, help="networks: train this many seeds and average them")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
     p.add_argument("--no-progress", action="store_true")
@@ -88,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--recipe {args.recipe!r} is not valid; choose ours or paper")
     if args.epochs is not None and args.epochs < 1:
         return _error(f"--epochs must be at least 1, got {args.epochs}")
+    if args.ensemble < 1 or (args.ensemble > 1 and args.model == "b6"):
+        return _error(f"--ensemble must be at least 1 (and 1 for b6), got {args.ensemble}")
     if args.threads is not None and args.threads < 1:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():
@@ -122,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {args.out}")
         else:
             train_network(args.data, args.model, args.config, args.out, recipe, log_csv,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, ensemble=args.ensemble)
     except (DatasetError, PerceptionError) as exc:
         return _error(str(exc))
     except OSError as exc:

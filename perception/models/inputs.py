@@ -10,7 +10,7 @@ mean first observed point of its training set: where the arm releases) or to the
 - `gcc_input`: (T, D) GCC-PHAT frames of one clip (`perception.gcc_features`); `srp_frames` adds their steered
   response power over 120 azimuths (3° apart) around the array, a fixed linear map built from the calibrated
   microphone positions: the bearing of each impact, read directly.
-- `waveform_input`: (S, 7) the onset-aligned clip at 24 kHz for B2 (the paper's T x 7 image), float16.
+- `waveform_input`: (S, 7) the onset-aligned clip at 16 kHz for B2 (the paper's T x 7 image), float16.
 - `post_targets_xy` / `complete_targets_xy`: the truth trajectory on the table plane; its last point replaced by the
   true end location, which is what the displacement error measures.
 """
@@ -24,7 +24,7 @@ from perception.observation import Calibration, Observation, ObservationError
 XY_SCALE_M = 0.1
 OBS = 65
 POST = 70
-B2_DECIMATE = 2
+B2_DECIMATE = 3
 
 
 def table_xy(px: np.ndarray, calibration: Calibration) -> np.ndarray:
@@ -85,7 +85,7 @@ def gcc_input(observation: Observation, config: GccConfig) -> np.ndarray:
 
 
 def waveform_input(observation: Observation, config: GccConfig) -> np.ndarray:
-    """(S, 7) float16 onset-aligned `config.window_s` crop at 24 kHz, scaled to unit RMS over the crop."""
+    """(S, 7) float16 onset-aligned `config.window_s` crop at 16 kHz, scaled to unit RMS over the crop."""
     from scipy import signal
 
     a = observation.audio

@@ -94,29 +94,31 @@ class PaperMultimodalNet(nn.Module):
 
 
 class B2DelayCNN(nn.Module):
-    """B2, audio-delay CNN: the 7-channel waveform as a (S, 7) image through three Conv2d layers with kernels
-    (16, 7), (8, 7), (4, 7), each followed by BatchNorm2d and max pooling over time, then an MLP -> (B, 135, 2).
+    """B2, audio-delay CNN: the 7-channel waveform as a (S, 7) image through three convolutions with kernels
+    (16, 7), (8, 7), (4, 7), each followed by batch normalisation and max pooling over time, then an MLP ->
+    (B, 135, 2).
 
-    The channel axis is padded by 3 so that every layer sees all 7 microphones at every position (the kernels span
-    them); pooling acts on time only, so the delays between channels are never pooled away.
+    The first (16, 7) kernel spans all 7 microphones of the (S, 7) image: without padding across the channels it
+    leaves a width of one, i.e. it is a 1-D convolution over time with the 7 microphones as input channels (so the
+    kernel sees the delays between them), and that is how it is computed here (a Conv2d over a width-7 image costs
+    ten times more on a CPU for the same result). The later (8, 7) and (4, 7) kernels, padded across the width-one
+    feature map, reduce to (8, 1) and (4, 1). Pooling acts on time only.
     """
 
     def __init__(self, n_samples: int, channels: tuple[int, int, int] = (16, 32, 32), pools=(8, 8, 8),
                  hidden: int = 256, dropout: float = 0.2):
         super().__init__()
-        layers, c_in, length = [], 1, n_samples
+        layers, c_in = [], 7
         for c, k, p in zip(channels, (16, 8, 4), pools):
-            layers += [nn.Conv2d(c_in, c, (k, 7), padding=(k // 2, 3)), nn.BatchNorm2d(c), nn.ReLU(),
-                       nn.MaxPool2d((p, 1))]
+            layers += [nn.Conv1d(c_in, c, k, padding=k // 2), nn.BatchNorm1d(c), nn.ReLU(), nn.MaxPool1d(p)]
             c_in = c
-            length = (length + 2 * (k // 2) - k + 1) // p
         self.conv = nn.Sequential(*layers)
-        self.time_pool = nn.AdaptiveAvgPool2d((16, 7))
-        self.mlp = nn.Sequential(nn.Flatten(), nn.Linear(c_in * 16 * 7, hidden), nn.ReLU(), nn.Dropout(dropout),
+        self.time_pool = nn.AdaptiveAvgPool1d(16)
+        self.mlp = nn.Sequential(nn.Flatten(), nn.Linear(c_in * 16, hidden), nn.ReLU(), nn.Dropout(dropout),
                                  nn.Linear(hidden, COMPLETE * 2))
 
     def forward(self, wave: torch.Tensor) -> torch.Tensor:
-        h = self.time_pool(self.conv(wave[:, None]))
+        h = self.time_pool(self.conv(wave.transpose(1, 2)))        # (B, C, 16)
         return self.mlp(h).view(-1, COMPLETE, 2)
 
 

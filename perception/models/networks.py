@@ -8,7 +8,7 @@ audio representation and which output parameterisation:
 | --- | --- | --- | --- |
 | multimodal (`default`) | GCC-PHAT frames + their steered response | table plane + polar about the array | 70 post points rel. to the last observed point |
 | multimodal (`paper`) | the authors' spectrograms | relative, min-max normalised px | 135 normalised px |
-| b2 | 24 kHz waveform crop | - | 135 points rel. to the reference point |
+| b2 | 16 kHz waveform crop | - | 135 points rel. to the reference point |
 | b3 | - | table plane + polar | 70 post points rel. to the last observed point |
 | b4 | GCC-PHAT frames + steered response | - | 135 points rel. to the reference point |
 | b5 | GCC-PHAT frames + steered response | table plane + polar | 70 post points rel. to the last observed point |
@@ -123,7 +123,7 @@ class NetworkModel(EndPointModel):
 
     def __init__(self, config: str = "default", ref_xy=(0.5, 0.0), gcc: GccConfig | None = None,
                  normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None,
-                 localisation: dict | None = None):
+                 localisation: dict | None = None, extra_state_dicts: list | None = None):
         if config not in CONFIGS:
             raise ValueError(f"config {config!r} is not valid; choose one of {', '.join(CONFIGS)}")
         if config == "paper" and self.name != "multimodal":
@@ -144,6 +144,13 @@ class NetworkModel(EndPointModel):
         if state_dict is not None:
             self.net.load_state_dict(state_dict)
         self.net.eval()
+        # Further trained copies of the network whose outputs are averaged with `net`'s (an ensemble of seeds).
+        self.extra_members: list[torch.nn.Module] = []
+        for sd in extra_state_dicts or []:
+            member = self.build_net()
+            member.load_state_dict(sd)
+            member.eval()
+            self.extra_members.append(member)
 
     # --- to be fixed by subclasses ------------------------------------------------------------------------------
     def build_net(self) -> torch.nn.Module:
@@ -153,7 +160,7 @@ class NetworkModel(EndPointModel):
     @property
     def feature_name(self) -> str | None:
         """Name of the per-drop audio feature (for the training cache), None for track-only models."""
-        return {"gcc": "gcc", "wave": "wave24k", "paper": "paper_spectrogram", None: None}[self.audio_kind]
+        return {"gcc": "gcc", "wave": "wave16k", "paper": "paper_spectrogram", None: None}[self.audio_kind]
 
     def feature_config(self) -> dict:
         if self.audio_kind == "paper":
@@ -242,7 +249,10 @@ class NetworkModel(EndPointModel):
         self.net.eval()
         with torch.no_grad():
             inputs = self.make_inputs(audio, observed_px, calibration, localisation)
-            return self.net(*inputs).numpy().astype(np.float64)
+            out = self.net(*inputs).numpy().astype(np.float64)
+            for member in self.extra_members:
+                out += member(*inputs).numpy().astype(np.float64)
+        return out / (1 + len(self.extra_members))
 
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
         if not observations:
@@ -261,17 +271,39 @@ class NetworkModel(EndPointModel):
         return {"config": self.config, "ref_xy": self.ref_xy.tolist(), "gcc": self.gcc.to_dict(),
                 "normalizer": None if self.normalizer is None else self.normalizer.to_dict(),
                 "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict(),
-                "localisation": None if self.localisation is None else self.localisation.to_dict()}
+                "localisation": None if self.localisation is None else self.localisation.to_dict(),
+                "extra_state_dicts": [m.state_dict() for m in self.extra_members]}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "NetworkModel":
         norm = state.get("normalizer")
         return cls(state["config"], state["ref_xy"], GccConfig.from_dict(state["gcc"]),
                    TrackNormalizer.from_dict(norm) if norm else None, state.get("net_kwargs", {}),
-                   state["state_dict"], state.get("localisation"))
+                   state["state_dict"], state.get("localisation"), state.get("extra_state_dicts"))
 
     def describe(self) -> str:
-        return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters)"
+        k = 1 + len(self.extra_members)
+        members = f", ensemble of {k}" if k > 1 else ""
+        return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters{members})"
+
+    @classmethod
+    def ensemble(cls, models: Sequence["NetworkModel"]) -> "NetworkModel":
+        """One model averaging the outputs of several trained copies (same configuration, reference point, input
+        statistics; e.g. different seeds). Raises ValueError when they differ."""
+        first = models[0]
+        for m in models[1:]:
+            if type(m) is not type(first) or m.config != first.config or not np.allclose(m.ref_xy, first.ref_xy) \
+                    or (m.localisation is None) != (first.localisation is None) or \
+                    (m.localisation is not None and not np.array_equal(m.localisation.mean, first.localisation.mean)):
+                raise ValueError("ensemble members must share model, configuration, reference point and input "
+                                 "statistics (train them on the same dataset)")
+        sds = [m.net.state_dict() for m in models[1:]]
+        for m in models[1:]:
+            sds += [x.state_dict() for x in m.extra_members]
+        state = dict(first.state(), extra_state_dicts=[x.state_dict() for x in first.extra_members] + sds)
+        out = type(first).from_state(state)
+        out.training = dict(first.training)
+        return out
 
 
 @register
