@@ -1,12 +1,14 @@
 """Soak: many closed-loop trials in one process; resident memory and PyBullet clients at the start and the end.
 
-    python bench/soak.py [--scenario cube_30cm] [--trials 500] [--fresh-every 100] [--predictor search-only]
+    python bench/soak.py [--scenario cube_30cm] [--trials 500] [--fresh-every 100] [--warmup 10]
+                         [--predictor search-only]
 
 Runs `--trials` seeded trials (seeds 0, 1, ...) in one process, building a new `TrialRunner` (world, driver, renderer
 clients) every `--fresh-every` trials and closing the old one, so both reuse and teardown are exercised. Prints the
-resident set size (VmRSS) after the first runner's warm-up trial and at the end, its growth (target: at most 50 MB),
-and the PyBullet clients connected before any runner, while one runs and after the last is closed (target: the same
-count before and after, none leaked), plus the outcomes. Exits 1 when a target is missed.
+resident set size (VmRSS) after the first trial, after `--warmup` trials (the working set is then in place: one
+drop's frames, the IK, renderer and allocator caches) and at the end, and the growth from the warm-up to the end
+(target: at most 50 MB); and the PyBullet clients connected before any runner, while one runs and after the last is
+closed (target: the same count before and after, none leaked), plus the outcomes. Exits 1 when a target is missed.
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ def main() -> int:
     parser.add_argument("--scenario", default="cube_30cm")
     parser.add_argument("--trials", type=int, default=500)
     parser.add_argument("--fresh-every", type=int, default=100, help="trials per runner (default 100)")
+    parser.add_argument("--warmup", type=int, default=10, help="trials before the baseline RSS (default 10)")
     parser.add_argument("--predictor", default="search-only")
     args = parser.parse_args()
     sc = load_scenario(args.scenario)
@@ -58,7 +61,8 @@ def main() -> int:
           f"{args.fresh_every} trials; PyBullet clients before: {clients_before}", flush=True)
     outcomes: Counter = Counter()
     contacts = violations = 0
-    rss_start = None
+    rss_first = rss_start = None
+    peak = 0.0
     clients_during = 0
     t0 = time.perf_counter()
     seed = 0
@@ -70,10 +74,14 @@ def main() -> int:
                 outcomes[r.outcome] += 1
                 contacts += r.table_contact_steps
                 violations += r.envelope_violations
-                if rss_start is None:
+                seed += 1
+                if rss_first is None:
+                    gc.collect()
+                    rss_first = rss_mb()
+                if seed == min(args.warmup, args.trials):
                     gc.collect()
                     rss_start = rss_mb()
-                seed += 1
+                peak = max(peak, rss_mb())
                 if seed % 25 == 0:
                     print(f"  {seed:>4} trials  rss {rss_mb():7.1f} MB  {time.perf_counter() - t0:7.1f} s  "
                           f"{dict(outcomes)}", flush=True)
@@ -81,8 +89,9 @@ def main() -> int:
     rss_end = rss_mb()
     clients_after = connected_clients()
     growth = rss_end - rss_start
-    print(f"resident memory: {rss_start:.1f} MB after the first trial, {rss_end:.1f} MB at the end, growth "
-          f"{growth:+.1f} MB (target <= {RSS_GROWTH_LIMIT_MB:.0f} MB)")
+    print(f"resident memory: {rss_first:.1f} MB after the first trial, {rss_start:.1f} MB after {args.warmup} "
+          f"(warm-up), {rss_end:.1f} MB at the end, peak {peak:.1f} MB; growth from the warm-up {growth:+.1f} MB "
+          f"(target <= {RSS_GROWTH_LIMIT_MB:.0f} MB), from the first trial {rss_end - rss_first:+.1f} MB")
     print(f"PyBullet clients: {clients_before} before, {clients_during} while a runner is open, {clients_after} after "
           f"(target: {clients_before} after)")
     print(f"outcomes {dict(outcomes)}; arm-table contacts {contacts}; envelope violations {violations}; "

@@ -132,6 +132,7 @@ class TrialRunner:
         """Run trial `seed` (see the module docstring)."""
         t0 = time.perf_counter()
         sc, world, driver = self.scenario, self.world, self.driver
+        self.last_record = self.last_observation = None     # at most one drop's frames alive at a time
         record = run_episode_drop(world, seed)
         self.last_record = record
         true_end = np.asarray(record.end_position_m, dtype=float)
