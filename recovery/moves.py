@@ -96,7 +96,15 @@ class Mover:
             EnvelopeViolation: the planned motion leaves the envelope (nothing moved).
             DriverError: planning failed, or the driver stopped the motion early.
         """
-        result = self.planner.move_to(self.driver, np.asarray(q_target, dtype=float))
+        state = self.driver.joint_state()
+        robot = self.driver.robot
+        # A joint resting on its limit (an IK answer clipped there) may read a few microradians beyond it after the
+        # motors settle; plan from the measured state clipped into the limits (the driver accepts a start within
+        # its start tolerance of the measured state), so the first sample passes the envelope.
+        start = np.clip(state.positions_rad, robot.lower_limits_rad, robot.upper_limits_rad)
+        trajectory = self.planner.plan(start, np.asarray(q_target, dtype=float),
+                                       start_velocity=state.velocities_rad_s)
+        result = self.driver.execute(trajectory)
         self.moves += 1
         self.moving_s += result.duration_s
         if self.log is not None:

@@ -36,3 +36,23 @@ def test_panda_recovers_dropped_cubes_end_to_end():
             assert np.linalg.norm(grasp_xy - r.true_end_xy_m) < 0.01        # grasped where it really lay
             if seed == 0:
                 assert r.lost and not r.visible_at_predicted and r.looks > 1
+
+
+def test_a_move_starts_from_a_joint_resting_a_hair_beyond_its_limit():
+    """Motors holding an IK answer clipped to a limit may read a few microradians beyond it (seen on the Panda's
+    joint 2); the next move must still plan and run."""
+    from recovery.moves import Mover
+    from recovery.pybullet_driver import PyBulletDriver
+    from sim.world import DropWorld
+
+    sc = load_scenario("panda_cube_30cm")
+    with DropWorld(sc) as world:
+        robot = world.robot
+        q = np.array(robot.home_q, dtype=float)
+        q[1] = robot.lower_limits_rad[1] - 3e-6
+        world.arm.reset_configuration(q, robot.finger_open_m)
+        with PyBulletDriver(world) as driver:
+            assert driver.joint_state().positions_rad[1] < robot.lower_limits_rad[1]
+            result = Mover(driver).move_to(robot.home_q, purpose="test")
+            assert result.completed
+            assert np.allclose(driver.joint_state().positions_rad, robot.home_q, atol=5e-3)
