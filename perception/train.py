@@ -29,7 +29,7 @@ def _error(msg: str) -> int:
 
 
 def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log_csv: Path | None,
-                  progress: bool = True, log=print, ensemble: int = 1):
+                  progress: bool = True, log=print, ensemble: int = 1, end_weight: float | None = None):
     """Train network `name` on `data_dir`'s train split (val for the best epoch); write and return the checkpoint.
 
     With `ensemble` K > 1, K copies are trained with seeds seed, seed + 1, ... (logs NAME.csv, NAME.s1.csv, ...)
@@ -61,6 +61,8 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
         torch.manual_seed(r.seed)
         model = MODELS[name](config=config, ref_xy=reference_point(observed, train_ds.calibration),
                              normalizer=normalizer)
+        if end_weight is not None:
+            model.end_weight = float(end_weight)
         if train is None:
             log(f"{model.describe()}: {len(train_ds)} train / {len(val_ds)} val drops of {data_dir}")
             train = TrainData.load(train_ds, model, progress)
@@ -95,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=None, help="override the recipe's epoch count")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--ensemble", type=int, default=1, help="networks: train this many seeds and average them")
+    p.add_argument("--end-weight", type=float, default=None,
+                   help="networks (default configuration): the end point's weight in the loss (default 10)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
     p.add_argument("--no-progress", action="store_true")
@@ -116,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--epochs must be at least 1, got {args.epochs}")
     if args.ensemble < 1 or (args.ensemble > 1 and args.model == "b6"):
         return _error(f"--ensemble must be at least 1 (and 1 for b6), got {args.ensemble}")
+    if args.end_weight is not None and not (args.end_weight > 0 and args.end_weight < 1e6):
+        return _error(f"--end-weight must be a positive number, got {args.end_weight}")
     if args.threads is not None and args.threads < 1:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():
@@ -150,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {args.out}")
         else:
             train_network(args.data, args.model, args.config, args.out, recipe, log_csv,
-                          progress=not args.no_progress, ensemble=args.ensemble)
+                          progress=not args.no_progress, ensemble=args.ensemble, end_weight=args.end_weight)
     except (DatasetError, PerceptionError) as exc:
         return _error(str(exc))
     except OSError as exc:

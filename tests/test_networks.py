@@ -253,3 +253,33 @@ def test_train_and_finetune_clis(tiny_dataset, tmp_path):
     assert rep["zero_shot"]["tde_cm_mean"] != rep["fine_tuned"]["tde_cm_mean"]
     r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(tmp_path / "none.pt"))
     assert r.returncode == 2 and "no such checkpoint file" in r.stderr
+
+
+def test_an_ensemble_averages_its_members(tiny_dataset, tmp_path):
+    """The ensemble's table-plane outputs are the mean of its members'; it survives a checkpoint round trip; the
+    combine CLI refuses a non-network checkpoint."""
+    from perception.models.networks import NetworkModel
+
+    ds = ObservationDataset(tiny_dataset, "train")
+    members = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        m = MultimodalModel(ref_xy=reference_point(ds.observed_px(), ds.calibration))
+        fit(m, TrainData.load(ds, m, False), None, Recipe(epochs=1, batch_size=4, seed=seed), progress=False)
+        members.append(m)
+    ens = NetworkModel.ensemble(members)
+    paths = [save_checkpoint(tmp_path / f"m{k}.pt", m) for k, m in enumerate(members)]
+    r = _run("perception.ensemble", *map(str, paths), "--out", str(tmp_path / "ens.pt"))
+    assert r.returncode == 0, r.stderr
+    loaded = load_checkpoint(tmp_path / "ens.pt")
+    assert "ensemble of 2" in loaded.describe()
+    test = ObservationDataset(tiny_dataset, "test")
+    obs = test.observation(0)
+    mean_end = np.mean([m.predict(obs, test.calibration).end_xy_m for m in members], axis=0)
+    np.testing.assert_allclose(ens.predict(obs, test.calibration).end_xy_m, mean_end, atol=1e-12)
+    np.testing.assert_allclose(loaded.predict(obs, test.calibration).end_xy_m, mean_end, atol=1e-12)
+    from perception.models.b1 import B1
+
+    b1 = save_checkpoint(tmp_path / "b1.pt", B1())
+    r = _run("perception.ensemble", str(paths[0]), str(b1), "--out", str(tmp_path / "bad.pt"))
+    assert r.returncode == 2 and "only networks can be averaged" in r.stderr

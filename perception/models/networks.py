@@ -123,7 +123,8 @@ class NetworkModel(EndPointModel):
 
     def __init__(self, config: str = "default", ref_xy=(0.5, 0.0), gcc: GccConfig | None = None,
                  normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None,
-                 localisation: dict | None = None, extra_state_dicts: list | None = None):
+                 localisation: dict | None = None, extra_state_dicts: list | None = None,
+                 end_weight: float = END_WEIGHT):
         if config not in CONFIGS:
             raise ValueError(f"config {config!r} is not valid; choose one of {', '.join(CONFIGS)}")
         if config == "paper" and self.name != "multimodal":
@@ -133,6 +134,7 @@ class NetworkModel(EndPointModel):
         self.gcc = gcc or GccConfig()
         self.normalizer = normalizer
         self.net_kwargs = dict(net_kwargs or {})
+        self.end_weight = float(end_weight)
         self.training = {}
         if config == "paper":
             self.audio_kind, self.output_kind = "paper", "paper"
@@ -221,11 +223,12 @@ class NetworkModel(EndPointModel):
         return torch.from_numpy(t.astype(np.float32))
 
     def loss(self, output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """'paper': the authors' sum-reduced MSE; otherwise the mean squared error with the end point weighted."""
+        """'paper': the authors' sum-reduced MSE; otherwise the mean squared error over the points with the end point
+        weighted `end_weight` times."""
         if self.output_kind == "paper":
             return torch.nn.functional.mse_loss(output, target, reduction="sum")
         w = torch.ones(output.shape[1])
-        w[-1] = END_WEIGHT
+        w[-1] = self.end_weight
         return (((output - target) ** 2).sum(-1) * w).mean() / w.mean()
 
     def decode(self, output: np.ndarray, observed_px: np.ndarray,
@@ -272,14 +275,15 @@ class NetworkModel(EndPointModel):
                 "normalizer": None if self.normalizer is None else self.normalizer.to_dict(),
                 "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict(),
                 "localisation": None if self.localisation is None else self.localisation.to_dict(),
-                "extra_state_dicts": [m.state_dict() for m in self.extra_members]}
+                "extra_state_dicts": [m.state_dict() for m in self.extra_members], "end_weight": self.end_weight}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "NetworkModel":
         norm = state.get("normalizer")
         return cls(state["config"], state["ref_xy"], GccConfig.from_dict(state["gcc"]),
                    TrackNormalizer.from_dict(norm) if norm else None, state.get("net_kwargs", {}),
-                   state["state_dict"], state.get("localisation"), state.get("extra_state_dicts"))
+                   state["state_dict"], state.get("localisation"), state.get("extra_state_dicts"),
+                   state.get("end_weight", END_WEIGHT))
 
     def describe(self) -> str:
         k = 1 + len(self.extra_members)
