@@ -13,7 +13,6 @@ fine-tuned on all the drops. Exit status 2 with one line on stderr for a user er
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 from pathlib import Path
@@ -43,8 +42,6 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
     Returns:
         {"before_end_xy_m": (n, 2), "after_end_xy_m": (n, 2), "folds": [[indices]]}.
     """
-    from perception.training import fit
-
     n = len(data)
     before = np.full((n, 2), np.nan)
     after = np.full((n, 2), np.nan)
@@ -53,14 +50,24 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
         train_idx = np.setdiff1d(np.arange(n), test_idx)
         held = data.subset(test_idx)
         before[test_idx] = _ends(base, held)
-        model = copy.deepcopy(base)
-        fit(model, data.subset(train_idx), None, recipe, progress=False, log=lambda *_: None)
+        model = fine_tune(base, data.subset(train_idx), recipe)
         after[test_idx] = _ends(model, held)
         e0 = 100 * np.linalg.norm(before[test_idx] - held.end_xy_m, axis=1).mean()
         e1 = 100 * np.linalg.norm(after[test_idx] - held.end_xy_m, axis=1).mean()
         log(f"fold {k + 1}/{folds}: {len(train_idx)} fine-tune / {len(test_idx)} held out drops: "
             f"end error {e0:.2f} -> {e1:.2f} cm")
     return {"before_end_xy_m": before, "after_end_xy_m": after, "folds": [p.tolist() for p in parts]}
+
+
+def fine_tune(base, data, recipe):
+    """A copy of `base` fine-tuned on `data` (every member of an ensemble, each from its own weights)."""
+    from perception.models.networks import NetworkModel
+    from perception.training import fit
+
+    members = base.members()
+    for m in members:
+        fit(m, data, None, recipe, progress=False, log=lambda *_: None)
+    return members[0] if len(members) == 1 else NetworkModel.ensemble(members)
 
 
 def _ends(model, data) -> np.ndarray:
@@ -101,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     from perception.metrics import task_success
     from perception.models.networks import NetworkModel
     from perception.observation import ObservationDataset
-    from perception.training import Recipe, TrainData, fit
+    from perception.training import Recipe, TrainData
     from sim.scenario import scenario_from_dict
 
     try:
@@ -138,8 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            model = copy.deepcopy(base)
-            fit(model, data, None, recipe, progress=False, log=lambda *_: None)
+            model = fine_tune(base, data, recipe)
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
                                                   fine_tune_recipe=recipe.to_dict()))
             print(f"wrote {args.out}")

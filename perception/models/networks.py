@@ -290,6 +290,16 @@ class NetworkModel(EndPointModel):
         members = f", ensemble of {k}" if k > 1 else ""
         return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters{members})"
 
+    def members(self) -> list["NetworkModel"]:
+        """The ensemble's members as single models (a single model: itself, copied)."""
+        state = self.state()
+        out = []
+        for sd in [state["state_dict"]] + list(state["extra_state_dicts"]):
+            m = type(self).from_state(dict(state, state_dict=sd, extra_state_dicts=[]))
+            m.training = dict(self.training)
+            out.append(m)
+        return out
+
     @classmethod
     def ensemble(cls, models: Sequence["NetworkModel"]) -> "NetworkModel":
         """One model averaging the outputs of several trained copies (same configuration, reference point, input
