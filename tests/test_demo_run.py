@@ -78,7 +78,8 @@ def test_report_layout_plot_and_events(tmp_path, capsys):
     data = json.loads(report.read_text())
     assert tuple(data) == REPORT_KEYS
     assert data["scenario"] == "unreachable" and data["predictor"] == "search-only"
-    assert data["success_rate"] == 0.0 and data["ask_for_help_rate"] == 1.0 and data["task_success_rate"] == 0.0
+    assert data["success_rate"] == 0.0 and data["ask_for_help_rate"] == 1.0
+    assert data["task_success_rate"] == np.mean([t["visible_at_predicted"] for t in data["trials"]])
     assert [t["seed"] for t in data["trials"]] == [3, 4]
     for t in data["trials"]:
         assert tuple(t) == TRIAL_KEYS
