@@ -14,11 +14,7 @@ MODEL_MODULES = ("perception.models.b1", "perception.models.b6", "perception.mod
 def load_all() -> dict:
     """Import every model module (registering its classes) and return `MODELS`."""
     for mod in MODEL_MODULES:
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
+        importlib.import_module(mod)
     return MODELS
 
 
