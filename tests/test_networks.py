@@ -154,9 +154,24 @@ def test_every_network_trains_saves_and_reloads(name, tiny_dataset, tmp_path):
         assert torch.equal(p, q)
 
 
+def _one_epoch_multimodal(tiny_dataset) -> MultimodalModel:
+    """A multimodal model after one seeded epoch on the tiny train split (its input statistics are fitted there)."""
+    ds = ObservationDataset(tiny_dataset, "train")
+    torch.manual_seed(0)
+    model = MultimodalModel(ref_xy=reference_point(ds.observed_px(), ds.calibration))
+    fit(model, TrainData.load(ds, model, False), None, Recipe(epochs=1, batch_size=4), progress=False)
+    return model
+
+
+def test_an_untrained_model_refuses_to_guess_its_input_statistics(tiny_dataset):
+    ds = ObservationDataset(tiny_dataset, "test")
+    with pytest.raises(ValueError, match="statistics not fitted"):
+        MultimodalModel(ref_xy=(0.5, 0.0)).predict(ds.observation(0), ds.calibration)
+
+
 def test_models_that_take_the_track_as_exact_return_it(tiny_dataset):
     ds = ObservationDataset(tiny_dataset, "test")
-    model = MultimodalModel(ref_xy=(0.5, 0.0))
+    model = _one_epoch_multimodal(tiny_dataset)
     pred = model.predict(ds.observation(0), ds.calibration)
     np.testing.assert_array_equal(pred.trajectory_px[:65], ds.observation(0).observed_px)
 
@@ -196,7 +211,7 @@ def test_bad_checkpoints_fail_with_one_clear_error(tmp_path):
 
 def test_predictor_checks_its_inputs(tiny_dataset, tmp_path):
     ds = ObservationDataset(tiny_dataset, "test")
-    path = save_checkpoint(tmp_path / "m.pt", MultimodalModel(ref_xy=(0.5, 0.0)))
+    path = save_checkpoint(tmp_path / "m.pt", _one_epoch_multimodal(tiny_dataset))
     p = Predictor.load(path)
     obs = ds.observation(0)
     pred = p.predict(obs.audio, obs.observed_px, ds.calibration)
