@@ -118,7 +118,10 @@ def test_ctrl_c_exits_cleanly_and_resume_equals_uninterrupted(small, tmp_path):
     (out / ".dataset.json.k1ll3d.tmp").write_text('{"format": "dropfi')
     args = [sys.executable, "-m", "perception.dataset", "generate", "--scenario", SCENARIO, "--count", str(COUNT),
             "--seed", "0", "--out", str(out), "--workers", "1", "--quiet"]
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell starts background jobs with SIGINT ignored, and a child inherits that: restore the default in the
+    # child so that the test does not depend on how pytest itself was started.
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         t0 = time.time()
         while time.time() - t0 < 120:
