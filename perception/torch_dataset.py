@@ -30,8 +30,9 @@ import torch
 from torch.utils.data import Dataset
 
 from perception.audio_features import AudioFeatureConfig, audio_features, config_hash
-from perception.dataset_format import (CHECKSUM_KEY, FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes,
-                                       atomic_write_json, drop_filename, open_dataset, read_drop_file)
+from perception.feature_cache import stored_checksum
+from perception.dataset_format import (FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes, atomic_write_json,
+                                       drop_filename, open_dataset)
 from perception.trajectory import TrackNormalizer, make_relative
 
 
@@ -97,15 +98,7 @@ class DropTorchDataset(Dataset):
         Raises:
             DatasetError: the file is missing or unreadable.
         """
-        path = self.drops.drop_path(seed)
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                value = npz[CHECKSUM_KEY]
-            if value.dtype.kind == "U" and value.shape == ():
-                return str(value)
-        except Exception:  # noqa: BLE001 - any damage: let the full check name it
-            pass
-        return str(read_drop_file(path)[CHECKSUM_KEY])
+        return stored_checksum(self.drops.drop_path(seed))
 
     def feature_file(self, seed: int, checksum: str | None = None) -> Path:
         """The cache file of the features of drop `seed` whose drop file has `checksum` (default: its stored one)."""
