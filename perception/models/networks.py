@@ -18,7 +18,6 @@ audio-only models predict all 135. The end location is the last predicted point 
 """
 from __future__ import annotations
 
-import io
 from typing import Any, Sequence
 
 import numpy as np
@@ -375,9 +374,3 @@ class B5Model(NetworkModel):
 
 
 NETWORK_MODELS = ("multimodal", "b2", "b3", "b4", "b5")
-
-
-def state_bytes(model: NetworkModel) -> int:
-    buf = io.BytesIO()
-    torch.save(model.net.state_dict(), buf)
-    return buf.tell()
