@@ -87,17 +87,19 @@ class SafetyEnvelope:
         link_frames.append(robot.end_effector_frame)
         self._frames = tuple(link_frames)
         self._offsets = [np.zeros(3)] * len(link_frames)
-        # Fingertips: the pads' lower corners with the fingers open (worst case when the gripper is tilted).
+        # Fingertips: the four outer corners of the pads' tips with the fingers open, so a gripper leaned about
+        # either axis cannot hide a corner below the table.
         width, thickness, length = robot.pad_size_m
         half_gap = robot.finger_open_m + thickness
         for side, sign in (("left", -1.0), ("right", 1.0)):
-            self._frames += (robot.grasp_frame,)
-            self._offsets.append(np.array([sign * half_gap, 0.0, length / 2.0]))
-            link_frames.append(f"{side}_fingertip")
+            for edge, across in (("a", -0.5 * width), ("b", 0.5 * width)):
+                self._frames += (robot.grasp_frame,)
+                self._offsets.append(np.array([sign * half_gap, across, length / 2.0]))
+                link_frames.append(f"{side}_fingertip_{edge}")
         self._offsets = np.array(self._offsets)
         self.point_names = tuple(link_frames)
         n_links = len(robot.arm_joint_names) + 1
-        self._min_z = np.array([self.config.link_clearance_m] * n_links + [self.config.table_margin_m] * 2)
+        self._min_z = np.array([self.config.link_clearance_m] * n_links + [self.config.table_margin_m] * 4)
 
     # --- checks -------------------------------------------------------------------------------------------------
     def check_target(self, q: np.ndarray) -> None:

@@ -207,9 +207,10 @@ def _steps(ctx: RecoveryContext, predictor: EndPredictor, obs: DropObservation, 
 
 
 def _viewable(ctx: RecoveryContext, xy, q_now) -> bool:
-    """Whether the wrist camera can look straight down at `xy` from the view height (an IK solution exists)."""
+    """Whether the wrist camera can look at `xy` from the view height, at one of the scenario's tilts."""
     try:
-        ctx.kinematics.solve_view(np.asarray(xy, dtype=float), ctx.config.view_height_m, current_q=q_now)
+        ctx.kinematics.solve_view_tilts(np.asarray(xy, dtype=float), ctx.config.view_height_m, ctx.config.tilts_rad(),
+                                        current_q=q_now)
         return True
     except IKFailed:
         return False

@@ -1,4 +1,8 @@
-"""The top-down grasp of the centred object: yaw from the image, approach, descend, close, lift, verify.
+"""The grasp of the centred object from above: yaw from the image, approach, descend, close, lift, verify.
+
+Top-down where the arm can; where it cannot, leaned about the closing axis away from the base by the least of the
+scenario's tilts (`recovery.tilt_step_deg` up to `recovery.max_tilt_deg`) that has every pose, so the pads still
+close on two vertical faces and the wrist stays nearer the shoulder.
 
 The grasp yaw comes from the object's outline in the centred wrist image: `cv2.minAreaRect` of the tracker's mask
 gives the direction of one edge; the fingers close along an edge direction (normal to a pair of faces), and of the
@@ -27,19 +31,22 @@ class GraspResult:
     Attributes:
         xyz_m: (3,) grasp-frame position of the grasp (m). yaw_rad: grasp yaw (closing axis heading, rad).
         width_m: pad gap when the fingers stalled (m).
+        tilt_rad: lean of the approach axis from the vertical (rad, 0 = top-down).
     """
 
     xyz_m: np.ndarray
     yaw_rad: float
     width_m: float
+    tilt_rad: float = 0.0
 
 
-def edge_yaw_rad(sighting: Sighting, tracker) -> float:
+def edge_yaw_rad(sighting: Sighting, tracker, plane_z_m: float) -> float:
     """World yaw (rad, in [-pi/4, pi/4)) of the object's edges seen in the sighting's image (defined modulo pi/2).
 
-    `cv2.minAreaRect` of the largest contour of the tracker's mask; the image direction of one rectangle side is
-    mapped to the world through the camera's rotation at capture (the camera looks straight down, so image axes lie
-    in the table plane).
+    The largest contour of the tracker's mask is back-projected through the camera at capture onto the horizontal
+    plane at `plane_z_m` (m; the object's rest height), and `cv2.minAreaRect` of that outline, in millimetres on the
+    table, gives the direction of one edge. Working on the table rather than in the image keeps the direction right
+    for a camera leaned away from the base, whose image of a square is not a rectangle.
     """
     import cv2
 
@@ -47,12 +54,10 @@ def edge_yaw_rad(sighting: Sighting, tracker) -> float:
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return 0.0
-    contour = max(contours, key=cv2.contourArea)
-    (_, _), (_, _), angle_deg = cv2.minAreaRect(contour)
-    a = np.radians(angle_deg)
-    R = sighting.frame.camera.T_world_cam[:3, :3]
-    d = np.cos(a) * R[:, 0] + np.sin(a) * R[:, 1]
-    yaw = float(np.arctan2(d[1], d[0]))
+    contour = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(float)
+    on_table_mm = 1000.0 * sighting.frame.camera.ray_plane(contour, float(plane_z_m))[:, :2]
+    (_, _), (_, _), angle_deg = cv2.minAreaRect(on_table_mm.astype(np.float32))
+    yaw = float(np.radians(angle_deg))
     return float((yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
@@ -64,24 +69,41 @@ def candidate_yaws(edge_yaw: float, current_yaw: float) -> list[float]:
     return [float(cands[i]) for i in np.argsort(diff)]
 
 
-def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, z: float, yaws: list[float]):
-    """(yaw, q_pre, q_grasp, q_lift) for the first yaw with all three IK solutions."""
+def _across(yaw: float, xy: np.ndarray) -> float:
+    """How nearly the closing axis at `yaw` lies across the direction from the base to `xy` (|sin|, 1 = across)."""
+    r = float(np.hypot(*xy))
+    if r < 1e-9:
+        return 1.0
+    return float(abs(np.cos(yaw) * xy[1] - np.sin(yaw) * xy[0]) / r)
+
+
+def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
+    """(yaw, tilt, z, q_pre, q_grasp, q_lift) for the least tilt, then the first yaw, with all three IK solutions.
+
+    Top-down first, each yaw in the given order; then each of the scenario's tilts, the yaw whose closing axis lies
+    more nearly across the direction from the base first (its lean then points farther away from the base).
+    """
     cfg = ctx.config
     q_now = ctx.driver.joint_state().positions_rad
     last = None
-    for yaw in yaws:
-        try:
-            q_pre = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.approach_height_m]), yaw,
-                                               current_q=q_now)
-            q_grasp = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z]), yaw, current_q=q_pre)
-            q_lift = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.lift_height_m]), yaw,
-                                                current_q=q_grasp)
-            return yaw, q_pre, q_grasp, q_lift
-        except IKFailed as exc:
-            last = exc
-    raise TargetUnreachable("out_of_reach", f"no top-down grasp at ({xy[0]:.3f}, {xy[1]:.3f}, {z:.3f}) m for any "
-                                            f"of the yaws {[round(float(np.degrees(y)), 1) for y in yaws]} deg: "
-                                            f"{last}")
+    tilts = cfg.tilts_rad()
+    for tilt in tilts:
+        z = grasp_height_m(ctx.driver.robot, ctx.rest_height_m, cfg.grasp_clearance_m, tilt)
+        order = yaws if tilt == 0.0 else sorted(yaws, key=lambda y: -_across(y, xy))
+        for yaw in order:
+            try:
+                q_pre = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.approach_height_m]), yaw,
+                                                   current_q=q_now, tilt_rad=tilt)
+                q_grasp = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z]), yaw, current_q=q_pre,
+                                                     tilt_rad=tilt)
+                q_lift = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.lift_height_m]), yaw,
+                                                    current_q=q_grasp, tilt_rad=tilt)
+                return yaw, float(tilt), z, q_pre, q_grasp, q_lift
+            except IKFailed as exc:
+                last = exc
+    raise TargetUnreachable("out_of_reach", f"no grasp at ({xy[0]:.3f}, {xy[1]:.3f}) m for any of the yaws "
+                                            f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg leaning at most "
+                                            f"{np.degrees(tilts[-1]):.0f} deg: {last}")
 
 
 VERIFY_SAMPLES = 6
@@ -114,12 +136,12 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
     """
     cfg = ctx.config
     xy = np.asarray(sighting.xy_m, dtype=float)
-    z = grasp_height_m(ctx.driver.robot, ctx.rest_height_m, cfg.grasp_clearance_m)
-    edge = edge_yaw_rad(sighting, ctx.tracker)
+    edge = edge_yaw_rad(sighting, ctx.tracker, ctx.rest_height_m)
     yaws = candidate_yaws(edge, ctx.kinematics.grasp_yaw(ctx.driver.joint_state().positions_rad))
-    yaw, q_pre, q_grasp, q_lift = _solve_grasp_poses(ctx, xy, z, yaws)
+    yaw, tilt, z, q_pre, q_grasp, q_lift = _solve_grasp_poses(ctx, xy, yaws)
     ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="approach", xyz_m=[xy[0], xy[1], z],
-                 yaw_deg=float(np.degrees(yaw)), edge_yaw_deg=float(np.degrees(edge)))
+                 yaw_deg=float(np.degrees(yaw)), edge_yaw_deg=float(np.degrees(edge)),
+                 tilt_deg=float(np.degrees(tilt)))
     ctx.driver.open_gripper()
     ctx.mover.move_to(q_pre, purpose="pre_grasp")
     ctx.mover.move_to(q_grasp, purpose="descend")
@@ -138,7 +160,7 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
         ctx.driver.open_gripper()
         raise GraspFailed(f"attempt {attempt}: the object slipped out during the {100 * cfg.lift_height_m:.0f} cm "
                           f"lift (pad gap {1000 * after.width_m:.1f} mm, not stalled)")
-    return GraspResult(np.array([xy[0], xy[1], z]), yaw, float(after.width_m))
+    return GraspResult(np.array([xy[0], xy[1], z]), yaw, float(after.width_m), tilt)
 
 
 __all__ = ["GraspResult", "edge_yaw_rad", "candidate_yaws", "grasp_once"]

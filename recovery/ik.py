@@ -1,4 +1,9 @@
-"""Inverse kinematics for the recovery: the wrist camera looking straight down over a table point, and a top-down grasp.
+"""Inverse kinematics for the recovery: the wrist camera looking down at a table point, and a grasp from above.
+
+Both poses may lean by a tilt (rad, 0 = straight down; > 0 away from the base, < 0 towards it): leaning away, the
+camera's optical axis or the gripper's approach axis points from above and nearer the base towards the point, so the
+wrist stays closer to the shoulder and the arm reaches farther out than with a vertical axis; leaning towards the
+base keeps the wrist farther out, for points near the base (`robots.kinematics.tilt_towards`).
 
 Both run `robots.kinematics.ArmKinematics.solve` (Pinocchio damped least squares, joints clipped to the robot file's
 limits with margin) over a few yaws and several seeds:
@@ -28,7 +33,7 @@ import numpy as np
 from recovery.envelope import SafetyEnvelope
 from recovery.errors import EnvelopeViolation, IKFailed
 from robots.description import RobotDescription
-from robots.kinematics import (ANGLE_TOL_RAD, POSITION_TOL_M, arm_kinematics, look_down_camera_rotation,
+from robots.kinematics import (ANGLE_TOL_RAD, POSITION_TOL_M, arm_kinematics, look_down_camera_rotation, tilt_towards,
                                top_down_grasp_rotation, wrap_near, yaw_of_downward_frame)
 
 N_RANDOM_SEEDS = 6
@@ -95,11 +100,15 @@ def _solve(robot: RobotDescription, frame: str, rotation: Callable[[float], np.n
            tasks: list[tuple[float, bool]], current_q: np.ndarray | None, envelope: SafetyEnvelope,
            what: str) -> PoseSolution:
     kin = arm_kinematics(robot)
-    centre, radius = kin.reach_bound_m(frame)
-    distance = float(np.linalg.norm(p_target - centre))
+    # The wrist centre lies on a circle about the frame's z axis (a point of it when the yaw is fixed): its
+    # nearest possible distance from the shoulder must be within the arm's reach.
+    centre, radius, offset = kin.wrist_reach_bound(frame)
+    z_axis = rotation(tasks[0][0])[:, 2]
+    distance = float(np.linalg.norm(p_target + offset[2] * z_axis - centre) - np.hypot(offset[0], offset[1]))
     if distance > radius:
-        raise IKFailed("out_of_reach", f"{what}: {frame} at {p_target.round(4).tolist()} m is {distance:.3f} m from "
-                                       f"the shoulder; no configuration reaches farther than {radius:.3f} m")
+        raise IKFailed("out_of_reach", f"{what}: {frame} at {p_target.round(4).tolist()} m with that orientation puts "
+                                       f"the wrist at least {distance:.3f} m from the shoulder; it reaches at most "
+                                       f"{radius:.3f} m")
     seeds = _seeds(robot, current_q)
     reference = current_q if current_q is not None else robot.drop_seed_q
     keep_out = None
@@ -147,11 +156,16 @@ def _current(robot: RobotDescription, current_q) -> np.ndarray | None:
 
 
 def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_rad: float | None = None,
-                    current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None) -> PoseSolution:
-    """Joints that put the wrist camera `height_m` above the table point `target_xy_m`, looking straight down.
+                    current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None,
+                    tilt_rad: float = 0.0) -> PoseSolution:
+    """Joints that put the wrist camera `height_m` from the table point `target_xy_m` along its optical axis, looking
+    at it: straight down from that height when `tilt_rad` is 0.
 
-    The camera frame (OpenCV axes) gets the orientation of `sim.cameras.look_down_pose(..., yaw)`: optical axis
-    along world -z, image x along (cos yaw, sin yaw, 0).
+    The camera frame (OpenCV axes) gets the orientation of `sim.cameras.look_down_pose(..., yaw)` (optical axis along
+    world -z, image x along (cos yaw, sin yaw, 0)), leaned by `tilt_rad` away from the base (towards it when
+    negative; `robots.kinematics.tilt_towards`): the camera then sits `height_m * cos(tilt)` above the table and
+    `height_m * |sin(tilt)|` nearer the base (farther when negative), and the point stays on the optical axis at the same distance, so the
+    object is imaged at the same scale.
 
     Args:
         robot: the robot description (its `camera_frame`).
@@ -160,6 +174,8 @@ def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_r
         yaw_rad: the camera's yaw (rad); None = free (the one nearest the current camera yaw that works).
         current_q: (7,) current joints (rad): first seed, yaw reference, and where continuous joints unwrap to.
         envelope: checks each answer (default `SafetyEnvelope(robot)`).
+        tilt_rad: lean of the optical axis from the vertical (rad, > 0 away from the base, < 0 towards it,
+            |tilt| < pi/2).
 
     Returns:
         The solution; `T_world_frame` is the achieved T_world_cam.
@@ -178,17 +194,30 @@ def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_r
     reference = 0.0
     if q0 is not None:
         reference = yaw_of_downward_frame(arm_kinematics(robot).frame_pose(q0, robot.camera_frame)[:3, :3])
+    tilt = _tilt(tilt_rad)
     tasks = _tasks(reference, yaw_rad, symmetric=False)
-    return _solve(robot, robot.camera_frame, look_down_camera_rotation, np.array([xy[0], xy[1], h]), tasks, q0,
-                  envelope or SafetyEnvelope(robot), "view pose")
+    outward = xy.copy()
+
+    def rotation(yaw: float) -> np.ndarray:
+        return tilt_towards(look_down_camera_rotation(yaw), outward, tilt)
+
+    axis = rotation(0.0)[:, 2]
+    p_cam = np.array([xy[0], xy[1], 0.0]) - h * axis
+    return _solve(robot, robot.camera_frame, rotation, p_cam, tasks, q0, envelope or SafetyEnvelope(robot),
+                  "view pose" if tilt == 0.0 else f"view pose tilted {np.degrees(tilt):.0f} deg")
 
 
 def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None = None,
-                     current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None) -> PoseSolution:
-    """Joints that put the grasp frame at `grasp_xyz_m` for a top-down grasp.
+                     current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None,
+                     tilt_rad: float = 0.0) -> PoseSolution:
+    """Joints that put the grasp frame at `grasp_xyz_m` for a grasp from above: top-down when `tilt_rad` is 0.
 
-    The grasp frame's z (approach) points along world -z and its x (the closing axis) along (cos yaw, sin yaw, 0);
-    the gripper is symmetric, so yaw and yaw + pi are both tried (nearest the current grasp yaw first).
+    The grasp frame's x (the closing axis) points along (cos yaw, sin yaw, 0) and its z (approach) along world -z,
+    leaned by `tilt_rad` about the closing axis towards the side facing away from the base (towards the base when
+    negative): the closing axis stays
+    horizontal, so the pads still close on two vertical faces. The gripper is symmetric, so yaw and yaw + pi are both
+    tried (nearest the current grasp yaw first). A tilted grasp with a free yaw takes the closing axis normal to the
+    direction from the base (the lean then points straight away from it).
 
     Args:
         robot: the robot description (its `grasp_frame`).
@@ -196,6 +225,8 @@ def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None
         yaw_rad: closing-axis yaw (rad); None = free.
         current_q: (7,) current joints (rad).
         envelope: checks each answer (default `SafetyEnvelope(robot)`).
+        tilt_rad: lean of the approach axis from the vertical (rad, > 0 away from the base, < 0 towards it,
+            |tilt| < pi/2).
 
     Raises:
         IKFailed: reason "out_of_reach", "joint_limits", "keep_out", "did_not_converge" or "invalid_target".
@@ -207,9 +238,29 @@ def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None
     reference = 0.0
     if q0 is not None:
         reference = yaw_of_downward_frame(arm_kinematics(robot).frame_pose(q0, robot.grasp_frame)[:3, :3])
+    tilt = _tilt(tilt_rad)
+    outward = p[:2].copy()
+    if tilt != 0.0 and yaw_rad is None:
+        yaw_rad = float(np.arctan2(outward[1], outward[0]) + np.pi / 2)
     tasks = _tasks(reference, yaw_rad, symmetric=True)
-    return _solve(robot, robot.grasp_frame, top_down_grasp_rotation, p, tasks, q0, envelope or SafetyEnvelope(robot),
-                  "grasp pose")
+
+    def rotation(yaw: float) -> np.ndarray:
+        R = top_down_grasp_rotation(yaw)
+        if tilt == 0.0:
+            return R
+        side = R[:, 1] if R[:2, 1] @ outward >= 0.0 else -R[:, 1]   # the horizontal normal to the closing axis
+        return tilt_towards(R, side[:2], tilt)
+
+    return _solve(robot, robot.grasp_frame, rotation, p, tasks, q0, envelope or SafetyEnvelope(robot),
+                  "grasp pose" if tilt == 0.0 else f"grasp pose tilted {np.degrees(tilt):.0f} deg")
+
+
+def _tilt(tilt_rad) -> float:
+    t = float(_finite(tilt_rad, (), "tilt_rad"))
+    if not abs(t) < np.pi / 2:
+        raise IKFailed("invalid_target", f"tilt_rad: {tilt_rad!r} rad is not valid; a view or grasp leans less than "
+                                         "pi/2 from straight down (> 0 away from the base, < 0 towards it)")
+    return t
 
 
 __all__ = ["PoseSolution", "solve_view_pose", "solve_grasp_pose", "N_RANDOM_SEEDS"]

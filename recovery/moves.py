@@ -1,8 +1,9 @@
 """The recovery's view of IK and motion: the poses it needs, and moves that are logged.
 
 `Kinematics` answers the two pose questions of the recovery for one robot description: the wrist camera looking
-straight down over a table point from a height (`recovery.ik.solve_view_pose`), and the gripper top-down at a point
-with a yaw (`recovery.ik.solve_grasp_pose`); both raise `IKFailed` with a reason. `Mover` plans a jerk-limited,
+down at a table point from a distance (`recovery.ik.solve_view_pose`), and the gripper at a point with a yaw
+(`recovery.ik.solve_grasp_pose`), each straight down or leaned away from the base by a tilt, which reaches farther;
+both raise `IKFailed` with a reason. `Mover` plans a jerk-limited,
 envelope-checked trajectory from the measured state (`recovery.motion.MotionPlanner`), executes it through the
 driver and logs a `move` event; a move the driver stopped early (a contact, a tracking fault) raises `DriverError`.
 Everything arm-specific comes from the robot description.
@@ -34,8 +35,10 @@ class Kinematics:
         self.envelope = envelope or SafetyEnvelope(robot)
         self._kin = arm_kinematics(robot)
 
-    def solve_view(self, xy_m, height_m: float, yaw_rad: float | None = None, current_q=None) -> np.ndarray:
-        """(7,) joints that put the wrist camera `height_m` above the table over `xy_m`, looking straight down.
+    def solve_view(self, xy_m, height_m: float, yaw_rad: float | None = None, current_q=None,
+                   tilt_rad: float = 0.0) -> np.ndarray:
+        """(7,) joints that put the wrist camera `height_m` from the table point `xy_m` along its optical axis,
+        looking at it, the axis leaned `tilt_rad` away from the base (0: straight down from `height_m`).
 
         Raises:
             IKFailed: no such configuration within the joint limits (the reason says why).
@@ -43,10 +46,30 @@ class Kinematics:
         from recovery.ik import solve_view_pose
 
         return _q_of(solve_view_pose(self.robot, np.asarray(xy_m, dtype=float), float(height_m), yaw_rad=yaw_rad,
-                                     current_q=current_q, envelope=self.envelope))
+                                     current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad))
 
-    def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None) -> np.ndarray:
-        """(7,) joints that put the grasp frame at `xyz_m`, approaching straight down, fingers closing along yaw.
+    def solve_view_tilts(self, xy_m, height_m: float, tilts_rad, current_q=None) -> tuple[np.ndarray, float]:
+        """The view of `solve_view` at the first of `tilts_rad` (rad, least first) that has one: (q (7,), tilt).
+
+        Raises:
+            IKFailed: no tilt has a view pose (the reason and message are the most tilted one's).
+        """
+        from recovery.errors import IKFailed
+
+        last = None
+        for tilt in tilts_rad:
+            try:
+                return self.solve_view(xy_m, height_m, current_q=current_q, tilt_rad=tilt), float(tilt)
+            except IKFailed as exc:
+                last = exc
+        if last is None:
+            raise IKFailed("invalid_target", "solve_view_tilts: no tilt to try")
+        raise IKFailed(last.reason, f"no view pose at tilts {[round(float(np.degrees(t))) for t in tilts_rad]} deg; "
+                                    f"the last: {last}")
+
+    def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None, tilt_rad: float = 0.0) -> np.ndarray:
+        """(7,) joints that put the grasp frame at `xyz_m`, fingers closing along yaw, approaching straight down or
+        leaned `tilt_rad` about the closing axis away from the base.
 
         Raises:
             IKFailed: no such configuration within the joint limits.
@@ -54,7 +77,7 @@ class Kinematics:
         from recovery.ik import solve_grasp_pose
 
         return _q_of(solve_grasp_pose(self.robot, np.asarray(xyz_m, dtype=float), yaw_rad=yaw_rad,
-                                      current_q=current_q, envelope=self.envelope))
+                                      current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad))
 
     def frame_xy_m(self, q, frame: str) -> np.ndarray:
         """(2,) world xy of a frame at joints `q` (m)."""

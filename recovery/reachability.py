@@ -4,10 +4,13 @@ A spot (world xy on the table, m) passes when, in this order:
 
 1. it is finite and lies on the table, at least `recovery.table_edge_margin_m` inside its outline (`off_table`);
 2. it lies outside the base keep-out disc of radius `recovery.base_keepout_radius_m` (`base_keepout`);
-3. the arm can look at it and grasp it (`out_of_reach`): the wrist camera looking straight down from
-   `recovery.view_height_m` above it, the gripper at the approach height above it and at the grasp height, each with
+3. the arm can look at it and grasp it (`out_of_reach`): the wrist camera looking at it from
+   `recovery.view_height_m` away, the gripper at the approach height above it and at the grasp height, each with
    an IK solution inside the joint limits with their margins; and the same three poses
    `recovery.reach_margin_m` further out from the base, so the arm never has to work at full stretch (singular).
+   Each pose is tried straight down first, then leaned away from and towards the base by the scenario's tilts
+   (`recovery.tilt_step_deg` up to `recovery.max_tilt_deg`); a leaned grasp checked here closes across the direction
+   from the base (the object's edges are not known yet: `recovery.grasp` tries the real yaws).
 
 `check_spot` returns a `SpotCheck`; `require_spot` raises `TargetUnreachable` with the reason. The arm-specific part
 (the IK) comes from the robot description through `recovery.moves.Kinematics`; nothing here is Gen3-specific.
@@ -37,6 +40,7 @@ class SpotCheck:
         reason: "" when ok, else one of `REASONS`.
         message: a readable explanation naming the values.
         view_q: (7,) IK solution of the view pose over the spot (rad), when it was computed.
+        view_tilt_rad, grasp_tilt_rad: the least lean from the vertical (rad) with a view pose / a grasp there.
     """
 
     xy_m: np.ndarray
@@ -44,6 +48,8 @@ class SpotCheck:
     reason: str = ""
     message: str = ""
     view_q: np.ndarray | None = None
+    view_tilt_rad: float = 0.0
+    grasp_tilt_rad: float = 0.0
 
 
 def table_edge_distance_m(table, xy_m) -> float:
@@ -53,14 +59,17 @@ def table_edge_distance_m(table, xy_m) -> float:
     return float(min(hx - abs(xy_m[0] - cx), hy - abs(xy_m[1] - cy)))
 
 
-def grasp_height_m(robot, rest_height_m: float, clearance_m: float) -> float:
-    """Height of the grasp frame above the table for a top-down grasp (m).
+def grasp_height_m(robot, rest_height_m: float, clearance_m: float, tilt_rad: float = 0.0) -> float:
+    """Height of the grasp frame above the table for a grasp from above (m), top-down or leaned by `tilt_rad` about
+    the closing axis.
 
-    The grasp frame sits midway along the pads; the pads' lowest point stays `clearance_m` above the table, and the
-    frame is no lower than the object's centre (`rest_height_m`), so the pads close on the object's sides.
+    The grasp frame sits midway along the pads; the pads' lowest corner (half their length along the approach axis
+    and half their width across it, turned by the tilt) stays `clearance_m` above the table, and the frame is no
+    lower than the object's centre (`rest_height_m`), so the pads close on the object's sides.
     """
-    half_pad = robot.pad_size_m[2] / 2.0
-    return float(max(rest_height_m, half_pad + clearance_m))
+    width, _, length = robot.pad_size_m
+    depth = 0.5 * length * np.cos(tilt_rad) + 0.5 * width * abs(np.sin(tilt_rad))
+    return float(max(rest_height_m, depth + clearance_m))
 
 
 def check_geometry(xy_m, table, config) -> SpotCheck | None:
@@ -98,24 +107,45 @@ def check_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=
         return bad
     xy = np.asarray(xy_m, dtype=float).reshape(2)
     r = float(np.hypot(*xy))
-    z_grasp = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m)
+    tilts = config.tilts_rad()
     outward = xy / r
-    view_q = None
+    view_q, view_tilt, grasp_tilt = None, 0.0, 0.0
     for extra in (0.0, config.reach_margin_m):
         p = xy + extra * outward
         try:
-            q = kinematics.solve_view(p, config.view_height_m, current_q=current_q)
+            q, tilt = kinematics.solve_view_tilts(p, config.view_height_m, tilts, current_q=current_q)
             if extra == 0.0:
-                view_q = q
-            q_pre = kinematics.solve_grasp(np.array([p[0], p[1], z_grasp + config.approach_height_m]), None,
-                                           current_q=q)
-            kinematics.solve_grasp(np.array([p[0], p[1], z_grasp]), None, current_q=q_pre)
+                view_q, view_tilt = q, tilt
+            tilt = _grasp_tilt(kinematics, p, tilts, rest_height_m, config, q)
+            if extra == 0.0:
+                grasp_tilt = tilt
         except IKFailed as exc:
             what = "the spot" if extra == 0.0 else f"{100 * extra:.0f} cm beyond the spot (the reach margin)"
             return SpotCheck(xy, False, OUT_OF_REACH,
                              f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m, {100 * r:.1f} cm from the base, is out of reach: "
-                             f"no view or grasp pose at {what} ({exc})")
-    return SpotCheck(xy, True, "", f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is reachable", view_q)
+                             f"no view or grasp pose at {what} leaning at most {np.degrees(tilts[-1]):.0f} deg "
+                             f"({exc})")
+    return SpotCheck(xy, True, "", f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is reachable", view_q, view_tilt, grasp_tilt)
+
+
+def _grasp_tilt(kinematics, p: np.ndarray, tilts, rest_height_m: float, config, current_q) -> float:
+    """The least of `tilts` (rad) with a grasp at `p` and its approach pose above (closing axis free when
+    top-down, normal to the direction from the base when leaned).
+
+    Raises:
+        IKFailed: none has both poses (the most tilted one's failure).
+    """
+    last = None
+    for tilt in tilts:
+        z = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m, tilt)
+        try:
+            q_pre = kinematics.solve_grasp(np.array([p[0], p[1], z + config.approach_height_m]), None,
+                                           current_q=current_q, tilt_rad=tilt)
+            kinematics.solve_grasp(np.array([p[0], p[1], z]), None, current_q=q_pre, tilt_rad=tilt)
+            return float(tilt)
+        except IKFailed as exc:
+            last = exc
+    raise last
 
 
 def require_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=None) -> SpotCheck:

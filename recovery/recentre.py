@@ -1,13 +1,14 @@
 """Finding the object in the wrist image and centring the camera over it.
 
-`find_object` is the bounded search: the first look from `recovery.view_height_m` over the predicted spot; when the
+`find_object` is the bounded search (every look straight down where the arm can, else leaned away from the base):
+the first look from `recovery.view_height_m` over the predicted spot; when the
 object is not in that image, a higher look (`recovery.search_height_m`, a wider view) over the same spot, then a
 ring of `recovery.search_ring_points` higher looks `recovery.search_ring_radius_m` around it (spots off the table or
 with no view pose are skipped). It raises `ObjectNotFound` when none of those images shows the object.
 
 `recentre` is the visual servo: each wrist detection is back-projected through the camera's pose at capture onto the
-object's rest plane, the camera moves to look straight down over that point from the view height, and it looks
-again, until the detection lies within `recovery.servo_tolerance_px` of the principal point (and not on the border)
+object's rest plane, the camera moves to look at that point from the view height (straight down, or leaned away from
+the base where the arm cannot reach it straight down), and it looks again, until the detection lies within `recovery.servo_tolerance_px` of the principal point (and not on the border)
 or `recovery.servo_max_iterations` moves are spent. Before each move the estimated object position is checked like
 any target (`recovery.reachability`): an object seen off the table or out of reach raises `TargetUnreachable`.
 """
@@ -31,13 +32,14 @@ def ring_spots(centre_xy_m, radius_m: float, count: int) -> np.ndarray:
 
 
 def look_from(ctx: RecoveryContext, xy_m, height_m: float, purpose: str) -> Sighting | None:
-    """Move the camera to look straight down over `xy_m` from `height_m` above the table, then look.
+    """Move the camera to look at `xy_m` from `height_m` away, then look: straight down, or leaned away from the
+    base by the least of the scenario's tilts that has a view pose.
 
     Raises:
         IKFailed: no view pose there. EnvelopeViolation / DriverError: from the motion.
     """
-    q = ctx.kinematics.solve_view(np.asarray(xy_m, dtype=float), height_m,
-                                  current_q=ctx.driver.joint_state().positions_rad)
+    q, _ = ctx.kinematics.solve_view_tilts(np.asarray(xy_m, dtype=float), height_m, ctx.config.tilts_rad(),
+                                           current_q=ctx.driver.joint_state().positions_rad)
     ctx.mover.move_to(q, purpose=purpose)
     return ctx.look(purpose)
 
@@ -94,10 +96,12 @@ def find_object(ctx: RecoveryContext, predicted_xy_m) -> tuple[Sighting, bool]:
 
 
 def centred(ctx: RecoveryContext, sighting: Sighting) -> bool:
-    """The sighting is within the servo tolerance of the principal point, from the view height, not on the border."""
-    cam_z = float(sighting.frame.camera.T_world_cam[2, 3])
+    """The sighting is within the servo tolerance of the principal point, not on the border, and the camera is the
+    view height away from the table point under the object (straight down: at the view height)."""
+    cam = sighting.frame.camera.T_world_cam[:3, 3]
+    distance = float(np.linalg.norm(cam - np.array([sighting.xy_m[0], sighting.xy_m[1], 0.0])))
     return (sighting.offset_px <= ctx.config.servo_tolerance_px and not sighting.detection.touches_border
-            and abs(cam_z - ctx.config.view_height_m) < 0.02)
+            and abs(distance - ctx.config.view_height_m) < 0.02)
 
 
 def recentre(ctx: RecoveryContext, sighting: Sighting) -> Sighting:

@@ -68,6 +68,27 @@ def top_down_grasp_rotation(yaw_rad: float = 0.0) -> np.ndarray:
     return look_down_camera_rotation(yaw_rad)
 
 
+def tilt_towards(R_world_frame: np.ndarray, toward_xy, tilt_rad: float) -> np.ndarray:
+    """(3, 3) `R_world_frame` turned about the horizontal axis perpendicular to `toward_xy` so that its z axis leans
+    by `tilt_rad` towards that direction.
+
+    A frame looking straight down (z = world -z) ends with z = (cos t) (0, 0, -1) + (sin t) u, u the unit of
+    `toward_xy`: a camera or gripper reaching past the point below it. A frame axis along the turning axis stays
+    horizontal (a grasp's closing axis, when u is normal to it). tilt 0 returns the rotation unchanged.
+    """
+    u = np.array([toward_xy[0], toward_xy[1], 0.0], dtype=float)
+    n = float(np.linalg.norm(u))
+    if n < 1e-12 or tilt_rad == 0.0:
+        return np.array(R_world_frame, dtype=float)
+    k = np.cross(u / n, [0.0, 0.0, 1.0])      # turning by +t about u x z moves -z towards +u
+    return pin.exp3(k * float(tilt_rad)) @ np.asarray(R_world_frame, dtype=float)
+
+
+def tilt_of_frame(R_world_frame: np.ndarray) -> float:
+    """Angle (rad) between a frame's z axis and world -z: 0 for a frame looking straight down."""
+    return float(np.arccos(np.clip(-np.asarray(R_world_frame)[2, 2], -1.0, 1.0)))
+
+
 def yaw_of_downward_frame(R_world_frame: np.ndarray) -> float:
     """Yaw (rad) of a frame whose z axis points (about) down: the heading of its x axis in the world xy plane."""
     x = np.asarray(R_world_frame)[:, 0]
@@ -336,21 +357,46 @@ class ArmKinematics:
         pos_err, ang_err = errors()
         return q, pos_err, ang_err
 
-    def reach_bound_m(self, frame: str) -> tuple[np.ndarray, float]:
-        """An upper bound on how far `frame` can be from the first joint whose axis does not pass through it.
+    def wrist_reach_bound(self, frame: str) -> tuple[np.ndarray, float, np.ndarray]:
+        """A bound on reach that also uses the frame's orientation.
+
+        The last arm joint's axis is fixed in `frame`, and so is the point W of that axis nearest the previous
+        joint's origin (the wrist centre). A pose (R, p) of `frame` puts W at p + R @ offset, and no configuration
+        puts W farther than `radius` from the shoulder C (the point of the first joint's axis nearest the second
+        joint's origin): the sum of the distances between consecutive joint origins from the second arm joint to the
+        last but one, plus the distances of the chain's two ends from C and W. Checking it rejects poses beyond
+        reach before any iteration of the IK.
 
         Returns:
-            (centre (3,) in the base frame: the origin of the second arm joint at q = 0 (the shoulder), radius (m):
-            the sum of the distances between consecutive joint origins from there to the frame, so no
-            configuration puts the frame farther than `radius` from the centre).
+            (centre (3,): C, radius (m), offset (3,): W in `frame` coordinates (m)).
         """
         q0 = np.zeros(7)
         pin.framesForwardKinematics(self.model, self.data, self.to_pin(q0))
         joint_ids = [self.model.getJointId(n) for n in self.robot.arm_joint_names]
-        chain = [self.data.oMi[j].translation.copy() for j in joint_ids[1:]]
-        chain.append(self.data.oMf[self.frame_id(frame)].translation.copy())
-        radius = float(sum(np.linalg.norm(b - a) for a, b in zip(chain[:-1], chain[1:])))
-        return chain[0], radius
+        chain = [self.data.oMi[j].translation.copy() for j in joint_ids[1:-1]]
+        last = self.data.oMi[joint_ids[-1]]
+        axis = last.rotation @ _revolute_axis(self.model, joint_ids[-1])
+        w = last.translation + axis * float(axis @ (chain[-1] - last.translation))
+        first = self.data.oMi[joint_ids[0]]
+        axis0 = first.rotation @ _revolute_axis(self.model, joint_ids[0])
+        centre = first.translation + axis0 * float(axis0 @ (chain[0] - first.translation))
+        # Both ends are off the first and last joints' axes by a little (mm on the Gen3): counted into the radius.
+        radius = float(sum(np.linalg.norm(b - a) for a, b in zip(chain[:-1], chain[1:]))
+                       + np.linalg.norm(chain[-1] - w) + np.linalg.norm(chain[0] - centre))
+        M = self.data.oMf[self.frame_id(frame)]
+        offset = M.rotation.T @ (w - M.translation)
+        return centre, radius, offset
+
+
+def _revolute_axis(model: pin.Model, joint_id: int) -> np.ndarray:
+    """(3,) unit rotation axis of a revolute (or continuous) joint in its own frame: the angular velocity of that
+    frame when only this joint turns, at unit rate."""
+    data = model.createData()
+    v = np.zeros(model.nv)
+    v[model.joints[joint_id].idx_v] = 1.0
+    pin.forwardKinematics(model, data, pin.neutral(model), v)
+    w = np.array(data.v[joint_id].angular)
+    return w / np.linalg.norm(w)
 
 
 def _pose_error(current: pin.SE3, target: pin.SE3) -> tuple[float, float]:
@@ -380,4 +426,5 @@ def forward_kinematics(robot: RobotDescription, q: np.ndarray, frame: str, finge
 
 __all__ = ["POSITION_TOL_M", "ANGLE_TOL_RAD", "KinematicsError", "IKSolution", "ArmKinematics", "arm_kinematics",
            "forward_kinematics", "look_down_camera_rotation", "top_down_grasp_rotation", "yaw_of_downward_frame",
+           "tilt_towards", "tilt_of_frame",
            "wrap_near", "rotation_angle_rad"]

@@ -166,6 +166,13 @@ class RecoveryConfig:
             envelope's fingertip margin, 5 mm by default).
         grasp_force_n: finger force cap while grasping (N per finger).
         grasp_attempts: grasps tried before asking for help (the issue's "retry once" is 2).
+        max_tilt_deg: how far a view or a grasp may lean from the vertical (deg). A spot the arm cannot look at
+            straight down, or grasp top-down, is tried again leaning away from the base by tilt_step_deg, then
+            towards it, then by 2 tilt_step_deg each way, ... up to this lean. Leaning away keeps the wrist nearer
+            the shoulder, so the arm reaches farther (about 0.70 m top-down on the Gen3, 0.9 m at 45-60 deg);
+            leaning towards the base keeps it farther out, so the arm reaches spots near its base (down to 0.12 m on
+            the Gen3, against 0.22 m top-down). 0 = straight down only.
+        tilt_step_deg: the step between the leans tried (deg).
     """
 
     view_height_m: float = bounded(0.30, 0.10, 1.0)
@@ -174,7 +181,7 @@ class RecoveryConfig:
     search_ring_points: int = bounded(6, 0, 16)
     servo_tolerance_px: float = bounded(4.0, 0.5, 50.0)
     servo_max_iterations: int = bounded(4, 1, 20)
-    base_keepout_radius_m: float = bounded(0.20, 0.0, 0.6)
+    base_keepout_radius_m: float = bounded(0.15, 0.0, 0.6)
     table_edge_margin_m: float = bounded(0.03, 0.0, 0.2)
     reach_margin_m: float = bounded(0.02, 0.0, 0.2)
     approach_height_m: float = bounded(0.10, 0.02, 0.40)
@@ -182,6 +189,17 @@ class RecoveryConfig:
     grasp_clearance_m: float = bounded(0.008, 0.001, 0.05)
     grasp_force_n: float = bounded(40.0, 5.0, 200.0)
     grasp_attempts: int = bounded(2, 1, 5)
+    max_tilt_deg: float = bounded(60.0, 0.0, 75.0)
+    tilt_step_deg: float = bounded(15.0, 1.0, 45.0)
+
+    def tilts_rad(self) -> tuple[float, ...]:
+        """The leans a view or grasp tries, least first (rad; > 0 away from the base, < 0 towards it): 0, +step,
+        -step, +2 step, -2 step, ... up to +-max_tilt_deg."""
+        n = int(math.floor(self.max_tilt_deg / self.tilt_step_deg + 1e-9))
+        degs = [k * self.tilt_step_deg for k in range(1, n + 1)]
+        if self.max_tilt_deg - (degs[-1] if degs else 0.0) > 1e-9:
+            degs.append(self.max_tilt_deg)
+        return (0.0,) + tuple(math.radians(sign * d) for d in degs for sign in (1.0, -1.0))
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,65 @@ def test_grasp_pose_matches_forward_kinematics_over_200_random_targets(robot):
     assert worst_pos < POS_TOL_M and worst_ang < ANG_TOL_RAD, (worst_pos, np.degrees(worst_ang))
 
 
+def _tilted_expectation(xy, tilt):
+    """Independent geometry of a leaned look: optical axis (3,) from above and nearer the base towards the point."""
+    u = np.array([xy[0], xy[1]]) / np.hypot(*xy)
+    return np.array([np.sin(tilt) * u[0], np.sin(tilt) * u[1], -np.cos(tilt)])
+
+
+def test_tilted_view_and_grasp_poses_match_forward_kinematics_beyond_the_top_down_reach():
+    """Gen3 spots 0.74-0.88 m out (beyond its 0.70 m top-down reach) at 30-60 deg leans: FK of the answer within
+    1 mm / 0.5 deg of the intended pose, the lean pointing away from the base, the grasp's closing axis level."""
+    robot = load_robot_description("gen3")
+    rng = np.random.default_rng(5)
+    worst_pos = worst_ang = 0.0
+    solved = 0
+    for i in range(60):
+        tilt = np.radians(rng.choice([30.0, 45.0, 60.0]))
+        xy = _random_xy(rng, (0.74, 0.88))
+        h = 0.30
+        axis = _tilted_expectation(xy, tilt)
+        try:
+            view = solve_view_pose(robot, xy, h, current_q=robot.drop_seed_q, tilt_rad=tilt)
+        except IKFailed:
+            continue
+        T = forward_kinematics(robot, view.q, robot.camera_frame)
+        worst_pos = max(worst_pos, np.linalg.norm(T[:3, 3] - (np.array([xy[0], xy[1], 0.0]) - h * axis)))
+        worst_ang = max(worst_ang, np.arccos(np.clip(T[:3, 2] @ axis, -1, 1)))
+        # The table point lies on the optical axis, the view height away.
+        assert np.linalg.norm(np.cross(T[:3, 2], np.array([xy[0], xy[1], 0.0]) - T[:3, 3])) < 1e-3
+        _check_limits(robot, view.q)
+        yaw = float(np.arctan2(xy[1], xy[0]) + np.pi / 2 + rng.uniform(-0.4, 0.4))
+        z = 0.03
+        try:
+            grasp = solve_grasp_pose(robot, [xy[0], xy[1], z], yaw_rad=yaw, current_q=view.q, tilt_rad=tilt)
+        except IKFailed:
+            continue
+        G = forward_kinematics(robot, grasp.q, robot.grasp_frame)
+        worst_pos = max(worst_pos, np.linalg.norm(G[:3, 3] - [xy[0], xy[1], z]))
+        closing = G[:3, 0]
+        assert abs(closing[2]) < 1e-3                                   # level: the pads close on vertical faces
+        assert abs(abs(closing[:2] @ [np.cos(yaw), np.sin(yaw)]) - 1.0) < 1e-4
+        lean = np.degrees(np.arccos(np.clip(-G[2, 2], -1, 1)))
+        worst_ang = max(worst_ang, np.radians(abs(lean - np.degrees(tilt))))
+        assert G[:2, 2] @ xy > 0.0                                      # leaning away from the base
+        _check_limits(robot, grasp.q)
+        solved += 1
+    assert solved >= 40
+    assert worst_pos < POS_TOL_M and worst_ang < ANG_TOL_RAD, (worst_pos, np.degrees(worst_ang))
+
+
+def test_a_spot_beyond_the_top_down_reach_needs_a_lean():
+    robot = load_robot_description("gen3")
+    xy = [0.80, 0.10]
+    with pytest.raises(IKFailed, match="out_of_reach"):
+        solve_grasp_pose(robot, [xy[0], xy[1], 0.03], current_q=robot.drop_seed_q)
+    sol = solve_grasp_pose(robot, [xy[0], xy[1], 0.03], current_q=robot.drop_seed_q, tilt_rad=np.radians(45))
+    assert np.linalg.norm(forward_kinematics(robot, sol.q, robot.grasp_frame)[:3, 3] - [*xy, 0.03]) < POS_TOL_M
+    with pytest.raises(IKFailed, match="invalid_target"):
+        solve_view_pose(robot, xy, 0.3, tilt_rad=np.radians(95))
+
+
 def test_free_yaw_prefers_the_current_yaw(robot):
     xy, h = np.array([0.45, 0.1]), 0.3
     first = solve_view_pose(robot, xy, h, yaw_rad=0.6, current_q=robot.drop_seed_q)

@@ -69,6 +69,24 @@ def test_every_trial_asks_for_help_with_the_right_reason(name, reason):
                 assert np.hypot(*r.true_end_xy_m) > 0.70
 
 
+def test_leaning_grasps_reach_the_unreachable_drops():
+    """The `unreachable` drops (0.70-0.76 m out, beyond the top-down reach) with leaning allowed (the default
+    max_tilt_deg): grasped, leaning away from the base, safely."""
+    import dataclasses
+
+    sc = load_scenario("unreachable")
+    sc = dataclasses.replace(sc, recovery=dataclasses.replace(sc.recovery, max_tilt_deg=60.0))
+    with TrialRunner(sc, load_predictor("search-only")) as runner:
+        for seed in range(3):
+            r = runner.run(seed)
+            _assert_safe(r)
+            assert r.outcome == "grasped", f"seed {seed}: {r.reason} {r.extra['message']}"
+            assert r.held_height_m > runner.rest_height_m + 0.5 * sc.recovery.lift_height_m
+            assert r.recovery.grasp.tilt_rad > 0.0
+            approach = [e for e in r.recovery.events if e.name == "grasp" and e.data.get("phase") == "approach"]
+            assert approach[-1].data["tilt_deg"] > 0.0
+
+
 def test_the_same_seed_gives_the_same_episode():
     sc = load_scenario("cube_30cm")
     with TrialRunner(sc, load_predictor("search-only")) as runner:
@@ -107,9 +125,9 @@ def _success_regression(predictor_name: str, seeds: range) -> list:
 def test_success_rate_regression_search_only():
     """20 seeded cube_30cm trials with the release point as the prediction.
 
-    About 1 in 10 cube_30cm drops ends beyond the Gen3's top-down reach (0.734 m at table height; 0.70 m with the
-    pre-grasp and the reach margin), where asking for help is the right outcome; the grasp rate is asserted over the
-    trials whose true end is reachable, and the others must ask for help with the matching reason.
+    A few cube_30cm drops end where the arm may not go even leaning (beyond about 0.9 m, or inside the base
+    keep-out), where asking for help is the right outcome; the grasp rate is asserted over the trials whose true end
+    is reachable, and the others must ask for help with the matching reason.
     """
     results = _success_regression("search-only", range(20))
     reachable = [r for r, truth in results if truth.ok]

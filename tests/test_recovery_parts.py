@@ -55,18 +55,57 @@ def test_table_edge_distance():
     assert table_edge_distance_m(t, [1.2, 0.0]) == pytest.approx(-0.05)
 
 
-@pytest.mark.parametrize("xy, reason", [([0.45, 0.49], OFF_TABLE), ([1.30, 0.0], OFF_TABLE), ([np.nan, 0.0], OFF_TABLE),
-                                        ([0.10, 0.05], BASE_KEEPOUT), ([0.0, -0.15], BASE_KEEPOUT),
-                                        ([0.76, 0.0], OUT_OF_REACH), ([0.0, 0.80], OUT_OF_REACH)])
-def test_spots_that_fail_and_why(gen3_kin, xy, reason):
-    check = check_spot(xy, gen3_kin, TableConfig(size_m=(2.4, 2.0)) if reason == OUT_OF_REACH else TableConfig(),
-                       RecoveryConfig(), 0.015)
+TOP_DOWN = RecoveryConfig(max_tilt_deg=0.0)
+
+
+@pytest.mark.parametrize("xy, reason, config", [
+    ([0.45, 0.49], OFF_TABLE, RecoveryConfig()), ([1.30, 0.0], OFF_TABLE, RecoveryConfig()),
+    ([np.nan, 0.0], OFF_TABLE, RecoveryConfig()), ([0.10, 0.05], BASE_KEEPOUT, RecoveryConfig()),
+    ([0.0, -0.13], BASE_KEEPOUT, RecoveryConfig()), ([0.76, 0.0], OUT_OF_REACH, TOP_DOWN),
+    ([0.0, 0.80], OUT_OF_REACH, TOP_DOWN), ([1.0, 0.0], OUT_OF_REACH, RecoveryConfig()),
+    ([0.3, -0.95], OUT_OF_REACH, RecoveryConfig())])
+def test_spots_that_fail_and_why(gen3_kin, xy, reason, config):
+    table = TableConfig(size_m=(2.4, 2.0)) if reason == OUT_OF_REACH else TableConfig()
+    check = check_spot(xy, gen3_kin, table, config, 0.015)
     assert not check.ok and check.reason == reason
     assert str(round(xy[0], 3)) in check.message or reason == OFF_TABLE
     with pytest.raises(TargetUnreachable) as exc:
-        require_spot(xy, gen3_kin, TableConfig(size_m=(2.4, 2.0)) if reason == OUT_OF_REACH else TableConfig(),
-                     RecoveryConfig(), 0.015)
+        require_spot(xy, gen3_kin, table, config, 0.015)
     assert exc.value.reason == reason
+
+
+@pytest.mark.parametrize("xy", [[0.16, 0.05], [-0.05, -0.18]])
+def test_a_lean_towards_the_base_reaches_spots_near_it(gen3_kin, xy):
+    assert check_spot(xy, gen3_kin, TableConfig(), TOP_DOWN, 0.015).reason == OUT_OF_REACH
+    check = check_spot(xy, gen3_kin, TableConfig(), RecoveryConfig(), 0.015)
+    assert check.ok and check.grasp_tilt_rad < 0.0, check.message
+
+
+@pytest.mark.parametrize("xy", [[0.76, 0.0], [0.0, 0.80], [0.82, 0.25], [0.88, -0.1]])
+def test_a_lean_reaches_spots_beyond_the_top_down_reach(gen3_kin, xy):
+    """Out of reach straight down, reachable leaning away from the base; the view looks at the spot from the view
+    height along its tilted optical axis."""
+    from robots.kinematics import forward_kinematics
+
+    table = TableConfig(size_m=(2.4, 2.0))
+    assert check_spot(xy, gen3_kin, table, TOP_DOWN, 0.015).reason == OUT_OF_REACH
+    check = check_spot(xy, gen3_kin, table, RecoveryConfig(), 0.015)
+    assert check.ok, check.message
+    assert check.grasp_tilt_rad > 0.0 and check.grasp_tilt_rad in RecoveryConfig().tilts_rad()   # away from the base
+    T = forward_kinematics(gen3_kin.robot, check.view_q, gen3_kin.robot.camera_frame)
+    to_spot = np.array([xy[0], xy[1], 0.0]) - T[:3, 3]
+    assert np.linalg.norm(to_spot) == pytest.approx(RecoveryConfig().view_height_m, abs=1e-3)
+    assert np.degrees(np.arccos(np.clip(T[:3, 2] @ to_spot / np.linalg.norm(to_spot), -1, 1))) < 0.5
+    assert np.degrees(np.arccos(-T[2, 2])) == pytest.approx(np.degrees(check.view_tilt_rad), abs=0.5)
+
+
+def test_tilts_tried_run_from_straight_down_to_the_maximum():
+    assert [round(np.degrees(t), 6) for t in RecoveryConfig().tilts_rad()] == [0, 15, -15, 30, -30, 45, -45, 60, -60]
+    assert [round(np.degrees(t), 6) for t in RecoveryConfig(max_tilt_deg=50.0, tilt_step_deg=20.0).tilts_rad()] == \
+        [0, 20, -20, 40, -40, 50, -50]
+    assert [round(np.degrees(t), 6) for t in RecoveryConfig(max_tilt_deg=10.0, tilt_step_deg=20.0).tilts_rad()] == \
+        [0, 10, -10]
+    assert TOP_DOWN.tilts_rad() == (0.0,)
 
 
 @pytest.mark.parametrize("xy", [[0.5, 0.0], [0.3, -0.2], [0.6, 0.3], [0.25, 0.1]])
@@ -82,8 +121,10 @@ def test_reachable_spots_give_a_view_pose_that_looks_at_them(gen3_kin, xy):
 
 def test_reach_margin_moves_the_reach_boundary_inwards(gen3_kin):
     # 0.71 m: reachable at full stretch (top-down reach 0.734 m, pre-grasp 0.721 m) but not with a 2 cm margin.
-    assert check_spot([0.71, 0.0], gen3_kin, TableConfig(), RecoveryConfig(reach_margin_m=0.0), 0.015).ok
-    check = check_spot([0.71, 0.0], gen3_kin, TableConfig(), RecoveryConfig(reach_margin_m=0.02), 0.015)
+    assert check_spot([0.71, 0.0], gen3_kin, TableConfig(), RecoveryConfig(reach_margin_m=0.0, max_tilt_deg=0.0),
+                      0.015).ok
+    check = check_spot([0.71, 0.0], gen3_kin, TableConfig(), RecoveryConfig(reach_margin_m=0.02, max_tilt_deg=0.0),
+                       0.015)
     assert check.reason == OUT_OF_REACH and "reach margin" in check.message
 
 
@@ -92,6 +133,12 @@ def test_grasp_height_keeps_the_pads_above_the_table():
     z = grasp_height_m(robot, 0.015, 0.008)
     assert z - robot.pad_size_m[2] / 2 == pytest.approx(0.008)
     assert grasp_height_m(robot, 0.05, 0.008) == 0.05     # never below the object's centre
+    # Leaned 45 deg about the closing axis: the pads' lowest corner (half the length down the approach axis, half
+    # the width across it) is what keeps the clearance.
+    t = np.radians(45.0)
+    z = grasp_height_m(robot, 0.015, 0.008, t)
+    width, _, length = robot.pad_size_m
+    assert z - (length / 2 * np.cos(t) + width / 2 * np.sin(t)) == pytest.approx(0.008)
 
 
 # --- search pattern and grasp yaw ----------------------------------------------------------------------------------
@@ -111,18 +158,22 @@ def test_candidate_yaws_prefer_the_nearer_turn():
 
 
 @pytest.mark.parametrize("yaw_deg", [-40.0, -12.0, 0.0, 23.0, 44.0])
-@pytest.mark.parametrize("camera_yaw_deg", [0.0, 70.0])
-def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_deg):
-    """A red square of known world yaw, drawn by projecting its corners through a looking-down camera."""
+@pytest.mark.parametrize("camera_yaw_deg, tilt_deg", [(0.0, 0.0), (70.0, 0.0), (20.0, 45.0), (-60.0, 60.0)])
+def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_deg, tilt_deg):
+    """A red square of known world yaw, drawn by projecting its corners through a camera looking down at it,
+    straight or leaned away from the base (where a looking-down reading of the image axes would be wrong)."""
     import cv2
 
     from perception.tracking import ColorTracker
     from recovery.context import Sighting
     from recovery.driver import WristFrame
+    from robots.kinematics import tilt_towards
     from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
 
-    cam = PinholeCamera(Intrinsics(320, 240, 326.85, 326.85, 159.5, 119.5),
-                        look_down_pose([0.5, 0.1, 0.3], np.radians(camera_yaw_deg)))
+    T = look_down_pose([0.5, 0.1, 0.3], np.radians(camera_yaw_deg))
+    T[:3, :3] = tilt_towards(T[:3, :3], [0.5, 0.1], np.radians(tilt_deg))
+    T[:3, 3] = np.array([0.5, 0.1, 0.03]) - 0.27 * T[:3, 2]          # the square's centre on the optical axis
+    cam = PinholeCamera(Intrinsics(320, 240, 326.85, 326.85, 159.5, 119.5), T)
     a = np.radians(yaw_deg)
     R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     corners = (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * 0.015) @ R.T + [0.5, 0.1]
@@ -131,7 +182,7 @@ def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_d
     cv2.fillConvexPoly(img, np.round(uv).astype(np.int32), (204, 13, 13))
     det = ColorTracker().detect(img)
     s = Sighting(WristFrame(0.0, img, cam), det, np.array([0.5, 0.1]), 0.0)
-    got = edge_yaw_rad(s, ColorTracker())
+    got = edge_yaw_rad(s, ColorTracker(), 0.03)
     diff = (got - a + np.pi / 4) % (np.pi / 2) - np.pi / 4       # edges are defined modulo 90 degrees
     assert abs(np.degrees(diff)) < 2.0
 
