@@ -1,8 +1,9 @@
 """The grasp of the centred object from above: yaw from the image, approach, descend, close, lift, verify.
 
-Top-down where the arm can; where it cannot, leaned about the closing axis away from the base by the least of the
-scenario's tilts (`recovery.tilt_step_deg` up to `recovery.max_tilt_deg`) that has every pose, so the pads still
-close on two vertical faces and the wrist stays nearer the shoulder.
+Top-down where the arm can; where it cannot, leaned about the closing axis by the least of the scenario's tilts
+(`recovery.tilt_step_deg` up to `recovery.max_tilt_deg`, away from the base first, then towards it) that has every
+pose: the pads still close on two vertical faces, and the wrist stays nearer the shoulder (far spots) or farther
+from the base (spots near it).
 
 The grasp yaw comes from the object's outline in the centred wrist image: `cv2.minAreaRect` of the tracker's mask
 gives the direction of one edge; the fingers close along an edge direction (normal to a pair of faces), and of the
@@ -103,7 +104,7 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
                 last = exc
     raise TargetUnreachable("out_of_reach", f"no grasp at ({xy[0]:.3f}, {xy[1]:.3f}) m for any of the yaws "
                                             f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg leaning at most "
-                                            f"{np.degrees(tilts[-1]):.0f} deg: {last}")
+                                            f"{np.degrees(max(map(abs, tilts))):.0f} deg: {last}")
 
 
 VERIFY_SAMPLES = 6

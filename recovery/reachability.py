@@ -123,7 +123,7 @@ def check_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=
             what = "the spot" if extra == 0.0 else f"{100 * extra:.0f} cm beyond the spot (the reach margin)"
             return SpotCheck(xy, False, OUT_OF_REACH,
                              f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m, {100 * r:.1f} cm from the base, is out of reach: "
-                             f"no view or grasp pose at {what} leaning at most {np.degrees(tilts[-1]):.0f} deg "
+                             f"no view or grasp pose at {what} leaning at most {np.degrees(max(map(abs, tilts))):.0f} deg "
                              f"({exc})")
     return SpotCheck(xy, True, "", f"spot ({xy[0]:.3f}, {xy[1]:.3f}) m is reachable", view_q, view_tilt, grasp_tilt)
 
