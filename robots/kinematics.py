@@ -281,58 +281,27 @@ class ArmKinematics:
     def _solve_one(self, fid: int, target: pin.SE3, seed: np.ndarray, max_iters: int, damping: float,
                    max_step_rad: float, position_tol_m: float, angle_tol_rad: float,
                    respect_limits: bool, free_yaw: bool = False) -> tuple[np.ndarray, float, float]:
-        if free_yaw:
-            return self._solve_one_free_yaw(fid, target, seed, max_iters, damping, max_step_rad, position_tol_m,
-                                            angle_tol_rad, respect_limits)
-        model, data = self.model, self.data
-        lo, hi, iq_limited = self._lo, self._hi, self._iq_limited
-        if respect_limits:
-            seed = np.clip(seed, self.robot.lower_limits_rad, self.robot.upper_limits_rad)
-        q = self.to_pin(seed)
-        v = np.zeros(model.nv)
-        eye6 = np.eye(6)
-        for _ in range(max_iters):
-            pin.forwardKinematics(model, data, q)
-            pin.updateFramePlacement(model, data, fid)
-            pos_err, ang_err = _pose_error(data.oMf[fid], target)
-            if pos_err < position_tol_m and ang_err < angle_tol_rad:
-                return q, pos_err, ang_err
-            iMd = data.oMf[fid].actInv(target)
-            err = pin.log6(iMd).vector                      # the target seen from the current frame (LOCAL)
-            J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)[:, self.v_index]
-            J = -pin.Jlog6(iMd.inverse()) @ J              # derivative of err with respect to the arm joints
-            dq = -J.T @ np.linalg.solve(J @ J.T + damping * eye6, err)
-            step = np.max(np.abs(dq))
-            if step > max_step_rad:
-                dq *= max_step_rad / step
-            v[self.v_index] = dq
-            q = pin.integrate(model, q, v)
-            if respect_limits:
-                q[iq_limited] = np.clip(q[iq_limited], lo, hi)
-        pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacement(model, data, fid)
-        pos_err, ang_err = _pose_error(data.oMf[fid], target)
-        return q, pos_err, ang_err
+        """One damped-least-squares run from `seed`: (Pinocchio configuration, position error m, angle error rad).
 
-    def _solve_one_free_yaw(self, fid: int, target: pin.SE3, seed: np.ndarray, max_iters: int, damping: float,
-                            max_step_rad: float, position_tol_m: float, angle_tol_rad: float,
-                            respect_limits: bool) -> tuple[np.ndarray, float, float]:
-        """As `_solve_one` with the log6 error's rotation about the frame's z axis (row 5) and its Jacobian row
-        dropped."""
+        With `free_yaw` the log6 error's rotation about the frame's z axis (its last row) and that Jacobian row are
+        dropped, and the angle error is the angle between the frame's z axis and the target's.
+        """
         model, data = self.model, self.data
         lo, hi, iq_limited = self._lo, self._hi, self._iq_limited
         if respect_limits:
             seed = np.clip(seed, self.robot.lower_limits_rad, self.robot.upper_limits_rad)
         q = self.to_pin(seed)
         v = np.zeros(model.nv)
-        eye5 = np.eye(5)
+        rows = 5 if free_yaw else 6
+        eye = np.eye(rows)
         z_target = target.rotation[:, 2]
 
         def errors() -> tuple[float, float]:
             M = data.oMf[fid]
+            if not free_yaw:
+                return _pose_error(M, target)
             pos = float(np.linalg.norm(M.translation - target.translation))
-            ang = float(np.arccos(np.clip(M.rotation[:, 2] @ z_target, -1.0, 1.0)))
-            return pos, ang
+            return pos, float(np.arccos(np.clip(M.rotation[:, 2] @ z_target, -1.0, 1.0)))
 
         for _ in range(max_iters):
             pin.forwardKinematics(model, data, q)
@@ -341,10 +310,10 @@ class ArmKinematics:
             if pos_err < position_tol_m and ang_err < angle_tol_rad:
                 return q, pos_err, ang_err
             iMd = data.oMf[fid].actInv(target)
-            err = pin.log6(iMd).vector[:5]
+            err = pin.log6(iMd).vector[:rows]                # the target seen from the current frame (LOCAL)
             J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)[:, self.v_index]
-            J = (-pin.Jlog6(iMd.inverse()) @ J)[:5]
-            dq = -J.T @ np.linalg.solve(J @ J.T + damping * eye5, err)
+            J = (-pin.Jlog6(iMd.inverse()) @ J)[:rows]     # derivative of err with respect to the arm joints
+            dq = -J.T @ np.linalg.solve(J @ J.T + damping * eye, err)
             step = np.max(np.abs(dq))
             if step > max_step_rad:
                 dq *= max_step_rad / step
