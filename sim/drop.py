@@ -120,10 +120,16 @@ def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAME
     # A fresh world per drop: Bullet keeps solver caches between steps, so a fresh world makes each drop depend on
     # its seed alone by construction (the set-up costs about as much as the physics).
     with DropWorld(scenario, gui=gui) as world:
-        return _run(world, scenario, seed, cameras, audio, t_start)
+        return run_drop_in(world, scenario, seed, cameras, audio, t_start)
 
 
-def _run(world: DropWorld, scenario: Scenario, seed: int, cameras, audio: bool, t_start: float) -> DropRecord:
+def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio: bool, t_start: float) -> DropRecord:
+    """Run drop `seed` in an existing `world` built for `scenario`: release with the seed's disturbances, step the
+    physics for the clip's duration while rendering `cameras` at the frame rate, synthesise the audio when `audio`.
+
+    The loop `simulate_drop` (and so the dataset generator) and `sim.episode_drop` share; `t_start` is the
+    `time.perf_counter()` at which the caller started, for the record's timing.
+    """
     ph = scenario.physics
     rng_release, rng_audio = drop_seeds(seed)
     disturbance = world.prepare_release(rng_release)

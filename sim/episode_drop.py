@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 
-from sim.drop import CAMERAS, DropRecord, _run
+from sim.drop import CAMERAS, DropRecord, run_drop_in
 from sim.world import DropWorld
 
 
@@ -36,9 +36,9 @@ def run_episode_drop(world: DropWorld, seed: int, cameras: tuple[str, ...] = CAM
         raise ValueError(f"unknown camera {unknown[0]!r}; valid cameras are {', '.join(CAMERAS)}")
     t_start = time.perf_counter()
     world.reset(seed)
-    # `_run` draws the release from `drop_seeds(seed)` again and puts the arm and object at the release pose as
+    # `run_drop_in` draws the release from `drop_seeds(seed)` again and puts the arm and object at the release pose as
     # `reset` did (same values), then releases: this is simulate_drop's loop, in this world.
-    return _run(world, world.scenario, int(seed), cameras, True, t_start)
+    return run_drop_in(world, world.scenario, int(seed), cameras, True, t_start)
 
 
 __all__ = ["run_episode_drop"]
