@@ -8,6 +8,13 @@ and the URDF's finger velocity limit; a grasp is held by contact and friction al
 
 `reset_configuration` teleports the joints and exists for episode set-up only; during an episode the arm moves by
 `command_positions` / `command_fingers` and `stepSimulation`.
+
+The arm is commanded at every 1 kHz physics step, so the per-step calls go straight to `pybullet` with the client's
+id (the BulletClient wrapper builds a new partial function per attribute access) and the arm's seven motors are set
+by one `setJointMotorControlArray` call. That call has no velocity-cap argument: a Bullet joint motor keeps the cap
+(its "rhs clamp") of the last command that set one, so `command_positions` sets the caps joint by joint, with the same
+targets, gains and force caps, on its first call after the arm is loaded or teleported, and one batched call does
+the rest.
 """
 from __future__ import annotations
 
@@ -25,6 +32,10 @@ PAD_LATERAL_FRICTION = 1.0
 ARM_LATERAL_FRICTION = 0.8
 ARM_RESTITUTION = 0.5
 """The arm is a hard, nearly inelastic surface: the restitution of a contact is the object's times this."""
+MOTOR_POSITION_GAIN = 0.1
+MOTOR_VELOCITY_GAIN = 1.0
+"""Position and velocity gains of the arm's position-controlled motors: PyBullet's defaults for `POSITION_CONTROL`,
+which the arm has always used; passed explicitly so the per-joint and the batched command are the same command."""
 
 
 def _matrix_from_quat(q) -> np.ndarray:
@@ -102,6 +113,12 @@ class SimulatedArm:
         self.check_finger_force(self.finger_force_n)
         self._finger_target_m = float(robot.finger_open_m)
         self._q_target = np.zeros(7)
+        self._cid = client._client          # the raw client id for the per-step calls (see the module docstring)
+        self._forces = self.effort_limits.tolist()
+        self._kp = [MOTOR_POSITION_GAIN] * len(self.arm_joints)
+        self._kd = [MOTOR_VELOCITY_GAIN] * len(self.arm_joints)
+        self._velocity_caps_set = False     # whether the motors hold their velocity caps (see command_positions)
+        self._all_joints = self.arm_joints + self.finger_joints
 
     def couple_fingers(self, coupled: bool = True) -> None:
         """Make the two fingers move as one linkage (as the real grippers' do), or release them.
@@ -134,22 +151,36 @@ class SimulatedArm:
             c.resetJointState(self.body_id, j, float(qi))
         for j in self.finger_joints:
             c.resetJointState(self.body_id, j, float(fingers_m))
+        self._velocity_caps_set = False     # set up again by the next command, whatever the teleport did to them
         self.command_positions(q)
         self.command_fingers(fingers_m)
 
     def command_positions(self, q: np.ndarray, velocities_rad_s: np.ndarray | None = None) -> None:
         """Set the arm motors' targets: positions `q` (7,) rad and, optionally, feed-forward velocities (7,) rad/s.
 
-        Motor force caps are the URDF effort limits, speed caps the URDF velocity limits.
+        Motor force caps are the URDF effort limits, speed caps the URDF velocity limits, gains
+        `MOTOR_POSITION_GAIN` / `MOTOR_VELOCITY_GAIN`.
         """
         q = np.asarray(q, dtype=float).reshape(7)
         v = np.zeros(7) if velocities_rad_s is None else np.asarray(velocities_rad_s, dtype=float).reshape(7)
-        c, body = self.client, self.body_id
-        for k, j in enumerate(self.arm_joints):
-            c.setJointMotorControl2(body, j, pb.POSITION_CONTROL, targetPosition=float(q[k]),
-                                    targetVelocity=float(v[k]), force=float(self.effort_limits[k]),
-                                    maxVelocity=float(self.velocity_limits[k]))
+        if self._velocity_caps_set:
+            pb.setJointMotorControlArray(self.body_id, self.arm_joints, pb.POSITION_CONTROL, targetPositions=q.tolist(),
+                                         targetVelocities=v.tolist(), forces=self._forces, positionGains=self._kp,
+                                         velocityGains=self._kd, physicsClientId=self._cid)
+        else:
+            self.command_positions_per_joint(q, v)
+            self._velocity_caps_set = True
         self._q_target = q.copy()
+
+    def command_positions_per_joint(self, q: np.ndarray, velocities_rad_s: np.ndarray) -> None:
+        """`command_positions` as one `setJointMotorControl2` call per joint, velocity caps included: the command
+        that sets the caps, and the reference the batched command is tested against."""
+        for k, j in enumerate(self.arm_joints):
+            pb.setJointMotorControl2(self.body_id, j, pb.POSITION_CONTROL, targetPosition=float(q[k]),
+                                     targetVelocity=float(velocities_rad_s[k]), force=self._forces[k],
+                                     positionGain=MOTOR_POSITION_GAIN, velocityGain=MOTOR_VELOCITY_GAIN,
+                                     maxVelocity=float(self.velocity_limits[k]), physicsClientId=self._cid)
+        self._q_target = np.array(q, dtype=float).reshape(7)
 
     def command_fingers(self, position_m: float, force_n: float | None = None) -> None:
         """Drive both fingers towards `position_m` (m per finger) with at most `force_n` (N; None = the default)."""
@@ -181,27 +212,33 @@ class SimulatedArm:
         return self._finger_target_m
 
     # --- state --------------------------------------------------------------------------------------------------
+    def _joint_states(self, joints: list[int]):
+        return pb.getJointStates(self.body_id, joints, physicsClientId=self._cid)
+
+    def joint_positions_list(self) -> list[float]:
+        """The measured arm joint angles as a list of 7 floats (rad): `joint_positions` for per-step loops."""
+        return [s[0] for s in self._joint_states(self.arm_joints)]
+
     def joint_positions(self) -> np.ndarray:
         """(7,) measured arm joint angles (rad; continuous joints unwrapped, as PyBullet integrates them)."""
-        return np.array([s[0] for s in self.client.getJointStates(self.body_id, self.arm_joints)])
+        return np.array([s[0] for s in self._joint_states(self.arm_joints)])
 
     def joint_velocities(self) -> np.ndarray:
         """(7,) measured arm joint velocities (rad/s)."""
-        return np.array([s[1] for s in self.client.getJointStates(self.body_id, self.arm_joints)])
+        return np.array([s[1] for s in self._joint_states(self.arm_joints)])
 
     def finger_positions(self) -> np.ndarray:
         """(F,) measured finger joint positions (m per finger)."""
-        return np.array([s[0] for s in self.client.getJointStates(self.body_id, self.finger_joints)])
+        return np.array([s[0] for s in self._joint_states(self.finger_joints)])
 
     def finger_velocities(self) -> np.ndarray:
         """(F,) measured finger joint velocities (m/s)."""
-        return np.array([s[1] for s in self.client.getJointStates(self.body_id, self.finger_joints)])
+        return np.array([s[1] for s in self._joint_states(self.finger_joints)])
 
     def state_vector(self) -> np.ndarray:
         """(7 + F,) every joint position, arm (rad) then fingers (m): with the fixed base it fixes every link pose,
         so it tells cached renders of the arm apart."""
-        states = self.client.getJointStates(self.body_id, self.arm_joints + self.finger_joints)
-        return np.array([s[0] for s in states])
+        return np.array([s[0] for s in self._joint_states(self._all_joints)])
 
     def link_pose(self, link: str) -> np.ndarray:
         """(4, 4) world pose of a URDF link frame or of an added frame (its parent link's pose times its offset)."""
@@ -230,7 +267,11 @@ class SimulatedArm:
     # --- contacts -----------------------------------------------------------------------------------------------
     def contact_points_with(self, body: int) -> list:
         """PyBullet contact points between the arm (any link) and `body` after the last step."""
-        return list(self.client.getContactPoints(bodyA=self.body_id, bodyB=body))
+        return list(pb.getContactPoints(bodyA=self.body_id, bodyB=body, physicsClientId=self._cid))
+
+    def touches(self, body: int) -> bool:
+        """Whether the arm (any link) and `body` have a contact point after the last step."""
+        return bool(pb.getContactPoints(bodyA=self.body_id, bodyB=body, physicsClientId=self._cid))
 
     def finger_contact_bodies(self) -> list[set[int]]:
         """Per finger, the ids of the other bodies its links touch (normal force > 0) after the last step."""
