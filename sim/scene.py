@@ -62,6 +62,7 @@ class Scene:
         ob = sc.object
         self.geometry: ObjectGeometry = object_geometry(ob.shape, ob.size_m, ob.density_kg_m3)
         self.object_id: int | None = None
+        self._cid = c._client   # raw client id: `object_state` is read twice per physics step
 
     def add_boards_and_object(self) -> None:
         """Add the calibration boards and the object (after the arm, so body ids are floor, table, arm, boards,
@@ -74,8 +75,8 @@ class Scene:
 
     def object_state(self) -> ObjectState:
         """The object's pose and velocities now."""
-        pos, quat = self.client.getBasePositionAndOrientation(self.object_id)
-        lin, ang = self.client.getBaseVelocity(self.object_id)
+        pos, quat = pb.getBasePositionAndOrientation(self.object_id, physicsClientId=self._cid)
+        lin, ang = pb.getBaseVelocity(self.object_id, physicsClientId=self._cid)
         return ObjectState(np.array(pos), np.array(quat), np.array(lin), np.array(ang))
 
     def place_object(self, position_m: np.ndarray, quaternion_xyzw: np.ndarray,

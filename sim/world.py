@@ -14,9 +14,16 @@ hold by contact and friction) and the sensors (`sim.sensors.Sensors`: wrist and 
 there now). `reset(seed)` reproduces a seeded drop in the same client: the physics state saved right after the
 world was built (contact caches included) is restored, then the release is set up from the seed. After the release
 the arm moves only by its motors (`arm.command_positions`, as the recovery stack's driver does) and `step`.
+
+`step` runs at the 1 kHz physics rate for the whole episode, so it keeps its own work small: a step stores the raw
+numbers of the object's contacts (`_ContactRecorder`) and the contact rows are computed from them when `contacts` is
+read, with the arithmetic they always had; a closed-loop episode, which reads the contacts once after the drop,
+does not pay for rows of the recovery that nothing reads.
 """
 from __future__ import annotations
 
+import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,6 +89,60 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+class _ContactRecorder:
+    """The object's contact rows of one drop, stored raw by `add` at each step and computed when `log` is called.
+
+    A row's inputs are kept as float64 values in one flat buffer (about 50 per row: the object's centre and
+    velocities before and after the step, the contact points' normal forces, positions and normals); `log` turns
+    them into `ContactLog` rows in order, each exactly as an immediate computation would have made it.
+
+    Args:
+        time_step_s: the physics step (s): a row's impulse is its total normal force times the step.
+    """
+
+    def __init__(self, time_step_s: float):
+        self.time_step_s = float(time_step_s)
+        self._log = ContactLog(self.time_step_s)
+        self._values = array("d")
+        self._rows: list[tuple[float, str, bool, int, int]] = []   # time, surface, new contact, offset, points
+
+    def add(self, time_s: float, surface: str, new_contact: bool, points: list, before: tuple, after: tuple) -> None:
+        """Store one row: `points` PyBullet contact tuples of the object (body A) with `surface`; `before` and
+        `after` the object's (position, linear velocity, angular velocity) 3-tuples around the step (m, m/s, rad/s)."""
+        self._rows.append((time_s, surface, new_contact, len(self._values), len(points)))
+        (b0, b1, b2), (a0, a1, a2) = before, after
+        flat = [*b0, *b1, *b2, *a0, *a1, *a2]
+        flat += [p[9] for p in points]
+        for p in points:
+            flat += p[6]
+        for p in points:
+            flat += p[7]
+        self._values.fromlist(flat)
+
+    def log(self) -> ContactLog:
+        """The contact log, every stored row computed."""
+        v, dt = self._values, self.time_step_s
+        for time_s, surface, new_contact, o, n in self._rows:
+            pos_before, lin_before, ang_before, pos_after, lin_after, ang_after = (
+                np.array(v[o + 3 * k:o + 3 * k + 3]) for k in range(6))
+            o += 18
+            forces = np.array(v[o:o + n])
+            pos = np.array(v[o + n:o + 4 * n]).reshape(n, 3)                       # on the surface (B)
+            k = int(np.argmax(forces))
+            normal = np.array(v[o + 4 * n + 3 * k:o + 4 * n + 3 * k + 3])        # from B towards the object
+            p_c = (forces[:, None] * pos).sum(0) / forces.sum()
+            r = p_c - pos_before
+            v_pre = lin_before + _cross(ang_before, r)
+            r_post = p_c - pos_after
+            v_post = lin_after + _cross(ang_after, r_post)
+            v_tan = v_post - np.dot(v_post, normal) * normal
+            self._log.add(time_s, p_c, float(forces.sum() * dt), float(-np.dot(v_pre, normal)),
+                          float(np.linalg.norm(v_tan)), surface, new_contact)
+        self._rows.clear()
+        del self._values[:]
+        return self._log
+
+
 class DropWorld:
     """One PyBullet world (one client) for drops and closed-loop episodes of one scenario.
 
@@ -92,7 +153,7 @@ class DropWorld:
 
     Attributes:
         scene, arm, sensors: the three parts (see the module docstring).
-        client: the BulletClient. contacts: the object's contacts since the last reset.
+        client: the BulletClient. contacts: the object's contacts since the last reset (computed on reading).
         time_s, steps: simulated time since the release (s) and physics steps taken.
         seed: the seed of the last `reset` (None before). audio_rng: that seed's audio generator.
     """
@@ -113,7 +174,7 @@ class DropWorld:
 
     def _reset_drop_state(self) -> None:
         """Forget the previous drop's contacts, clock and rest detection."""
-        self.contacts = ContactLog(self.scenario.physics.time_step_s)
+        self._contacts = _ContactRecorder(self.scenario.physics.time_step_s)
         self.steps = 0
         self.time_s = 0.0
         self.released = False
@@ -134,6 +195,13 @@ class DropWorld:
         self.scene.add_boards_and_object()
         self.sensors = Sensors(self.scenario, self.robot, self.arm, self.scene)
         self._initial_state = c.saveState()
+        self._cid = c._client   # raw client id: `step` runs at 1 kHz, past the BulletClient wrapper
+        self._surfaces = {self.arm.body_id: "robot", self.scene.table_id: "table", self.scene.floor_id: "floor"}
+
+    @property
+    def contacts(self) -> ContactLog:
+        """The object's contact rows since the last reset, one per step and touched surface (`sim.contacts`)."""
+        return self._contacts.log()
 
     # Names the drop code, the dataset generator and the tests have always used.
     @property
@@ -294,50 +362,41 @@ class DropWorld:
         """True once the object has stayed slower than the rest thresholds for `physics.rest_hold_s`."""
         return self.rest_time_s is not None
 
-    def _surface_of(self, body: int) -> str | None:
-        if body == self.arm.body_id:
-            return "robot"
-        return self.scene.surface_of(body)
-
     def step(self) -> ObjectState:
         """Advance one fixed physics step; record the object's contacts. Returns the state after the step."""
-        c, ph = self.client, self.scenario.physics
-        before = self.object_state()
-        c.stepSimulation()
+        ph, cid, obj = self.scenario.physics, self._cid, self.scene.object_id
+        before = (pb.getBasePositionAndOrientation(obj, physicsClientId=cid)[0],
+                  *pb.getBaseVelocity(obj, physicsClientId=cid))
+        pb.stepSimulation(physicsClientId=cid)
         self.steps += 1
         self.time_s = self.steps * ph.time_step_s  # counted, not summed: no drift over long runs
-        after = self.object_state()
+        pos, quat = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
+        lin, ang = pb.getBaseVelocity(obj, physicsClientId=cid)
+        after = ObjectState(np.array(pos), np.array(quat), np.array(lin), np.array(ang))
         by_surface: dict[str, list] = {}
-        for cp in c.getContactPoints(bodyA=self.object_id):
-            surface = self._surface_of(cp[2])
+        surfaces = self._surfaces
+        for cp in pb.getContactPoints(bodyA=obj, physicsClientId=cid):
+            surface = surfaces.get(cp[2])
             if surface is None or cp[9] <= 0.0:
                 continue
             by_surface.setdefault(surface, []).append(cp)
-        touching = set(by_surface)
         for surface, points in by_surface.items():
-            forces = np.array([p[9] for p in points])
-            pos = np.array([p[6] for p in points])  # on the surface (B)
-            normal = np.array(points[int(np.argmax(forces))][7])  # from B towards the object
-            p_c = (forces[:, None] * pos).sum(0) / forces.sum()
-            r = p_c - before.position_m
-            v_pre = before.linear_velocity_mps + _cross(before.angular_velocity_rad_s, r)
-            r_post = p_c - after.position_m
-            v_post = after.linear_velocity_mps + _cross(after.angular_velocity_rad_s, r_post)
-            v_tan = v_post - np.dot(v_post, normal) * normal
-            self.contacts.add(self.time_s, p_c, float(forces.sum() * ph.time_step_s), float(-np.dot(v_pre, normal)),
-                              float(np.linalg.norm(v_tan)), surface, surface not in self._touching)
-            if surface == "robot":
-                self.hit_robot = True
-        self._touching = touching
-        slow = (np.linalg.norm(after.linear_velocity_mps) < ph.rest_speed_mps
-                and np.linalg.norm(after.angular_velocity_rad_s) < ph.rest_angular_speed_rad_s)
-        if slow and self.rest_time_s is None:
-            if self._rest_since_s is None:
-                self._rest_since_s = self.time_s
-            if self.time_s - self._rest_since_s >= ph.rest_hold_s - 1e-12:
-                self.rest_time_s = self._rest_since_s
-        elif not slow:
-            self._rest_since_s = None
+            self._contacts.add(self.time_s, surface, surface not in self._touching, points, before, (pos, lin, ang))
+        if "robot" in by_surface:
+            self.hit_robot = True
+        self._touching = set(by_surface)
+        if self.rest_time_s is None:   # once found, the rest time stays until the next reset
+            lin_a, ang_a = after.linear_velocity_mps, after.angular_velocity_rad_s
+            # sqrt(v . v) is how np.linalg.norm computes a vector's norm: the same value, without its overhead.
+            slow = (math.sqrt(lin_a.dot(lin_a)) < ph.rest_speed_mps
+                    and math.sqrt(ang_a.dot(ang_a)) < ph.rest_angular_speed_rad_s)
+            if not slow:
+                self._rest_since_s = None
+            else:
+                if self._rest_since_s is None:
+                    self._rest_since_s = self.time_s
+                if self.time_s - self._rest_since_s >= ph.rest_hold_s - 1e-12:
+                    self.rest_time_s = self._rest_since_s
         return after
 
     def on_table(self, position_m: np.ndarray) -> bool:

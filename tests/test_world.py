@@ -86,6 +86,49 @@ def test_drop_records_frames_at_the_camera_rate_and_comes_to_rest(cube):
     assert rec.audio.samples.shape == (7, int(cube.audio.duration_s * cube.audio.sample_rate_hz))
 
 
+def _eager_rows(world, before, after):
+    """The contact rows of the step just taken, computed at once from PyBullet's contact points as `DropWorld.step`
+    first did: (t, p_c (3,), impulse, approach speed, slip speed, surface) per touched surface."""
+    surfaces = {world.arm_id: "robot", world.table_id: "table", world.floor_id: "floor"}
+    by_surface = {}
+    for cp in world.client.getContactPoints(bodyA=world.object_id):
+        if surfaces.get(cp[2]) is not None and cp[9] > 0.0:
+            by_surface.setdefault(surfaces[cp[2]], []).append(cp)
+    rows = []
+    for surface, points in by_surface.items():
+        forces = np.array([p[9] for p in points])
+        pos = np.array([p[6] for p in points])
+        normal = np.array(points[int(np.argmax(forces))][7])
+        p_c = (forces[:, None] * pos).sum(0) / forces.sum()
+        v_pre = before.linear_velocity_mps + np.cross(before.angular_velocity_rad_s, p_c - before.position_m)
+        v_post = after.linear_velocity_mps + np.cross(after.angular_velocity_rad_s, p_c - after.position_m)
+        v_tan = v_post - np.dot(v_post, normal) * normal
+        rows.append((world.time_s, p_c, float(forces.sum() * world.scenario.physics.time_step_s),
+                     float(-np.dot(v_pre, normal)), float(np.linalg.norm(v_tan)), surface))
+    return rows
+
+
+def test_contact_rows_computed_on_reading_equal_rows_computed_at_each_step(cube):
+    """The world stores each step's contact numbers and computes the rows when `contacts` is read: the rows are
+    those an immediate computation gives, bit for bit, however often the log is read."""
+    with DropWorld(cube) as world:
+        world.reset(0)
+        world.release()
+        eager = []
+        for n in range(1200):
+            before = world.object_state()
+            after = world.step()
+            eager += _eager_rows(world, before, after)
+            if n == 500:
+                assert len(world.contacts) == len(eager)         # a read in the middle computes what is there
+        log = world.contacts.arrays()
+    assert len(eager) == len(log["t_s"]) > 100 and {"table"} <= set(log["surface"])
+    for k, (t, p_c, impulse, approach, slip, surface) in enumerate(eager):
+        assert log["t_s"][k] == t and np.array_equal(log["position_m"][k], p_c) and log["surface"][k] == surface
+        assert log["normal_impulse_Ns"][k] == impulse and log["approach_speed_mps"][k] == approach
+        assert log["slip_speed_mps"][k] == slip
+
+
 def test_composited_frames_equal_a_full_render(cube):
     """The cached-background + object overlay equals rendering the whole scene with the object in it."""
     with DropWorld(cube) as world:
