@@ -4,7 +4,9 @@ A driver owns one arm with its gripper and wrist camera. Recovery code talks onl
 (`recovery.pybullet_driver`) and a real Kinova driver sit behind it and are picked by name from `DRIVERS`, so a
 configuration file, not code, chooses the arm. Every trajectory goes through the driver's `SafetyEnvelope`
 (`recovery.envelope`) before anything is sent: `ArmDriver.execute` is concrete for that reason, and drivers implement
-`_execute`.
+`_execute`. A trajectory cannot change once made (its arrays are read-only views of immutable bytes), so
+`JointTrajectory.check` remembers the envelopes it passed and a trajectory the planner has checked against the
+driver's envelope is not checked by the same envelope a second time.
 
 Units: SI (s, rad, rad/s, rad/s^2, m, N). Joint vectors are (7,) in `robot.arm_joint_names` order.
 """
@@ -25,11 +27,11 @@ if TYPE_CHECKING:  # imported lazily: the envelope needs Pinocchio, the camera t
 
 
 def _frozen_array(value, shape: tuple[int, ...] | None, name: str, dtype=float) -> np.ndarray:
-    arr = np.array(value, dtype=dtype)
+    """A copy of `value` that cannot be written, nor made writeable again (its buffer is a bytes object)."""
+    arr = np.asarray(value, dtype=dtype)
     if shape is not None and arr.shape != shape:
         raise DriverError(f"{name}: expected shape {shape}, got {arr.shape}")
-    arr.flags.writeable = False
-    return arr
+    return np.frombuffer(arr.tobytes(), dtype=arr.dtype).reshape(arr.shape)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,6 +77,29 @@ class JointTrajectory:
         object.__setattr__(self, "times_s", times)
         for name in ("positions_rad", "velocities_rad_s", "accelerations_rad_s2"):
             object.__setattr__(self, name, _frozen_array(getattr(self, name), (n, 7), name))
+        object.__setattr__(self, "_passed", [])   # envelopes whose check_trajectory this trajectory passed
+
+    def __getstate__(self) -> dict:
+        """Pickled and copied without the envelopes it passed: a copy is checked afresh."""
+        return {name: getattr(self, name) for name in ("times_s", "positions_rad", "velocities_rad_s",
+                                                       "accelerations_rad_s2")}
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        self.__post_init__()
+
+    def check(self, envelope: "SafetyEnvelope") -> None:
+        """`envelope.check_trajectory(self)`, unless this very envelope has passed it already (the trajectory's
+        samples cannot change, so a pass holds for good).
+
+        Raises:
+            EnvelopeViolation: as `SafetyEnvelope.check_trajectory`.
+        """
+        if any(e is envelope for e in self._passed):
+            return
+        envelope.check_trajectory(self)
+        self._passed.append(envelope)
 
     @property
     def duration_s(self) -> float:
@@ -174,13 +199,14 @@ class ArmDriver(abc.ABC):
         """Check `trajectory` against the envelope, then run it to the end (blocking).
 
         Raises:
-            EnvelopeViolation: some sample violates the envelope (`envelope.check_trajectory`; nothing was sent).
+            EnvelopeViolation: some sample violates the envelope (`envelope.check_trajectory`, run here unless the
+                same envelope passed this trajectory before, see `JointTrajectory.check`; nothing was sent).
             DriverError: not a JointTrajectory, or the driver refused it (e.g. it does not start at the measured
                 joint state) or failed.
         """
         if not isinstance(trajectory, JointTrajectory):
             raise DriverError(f"execute: expected a JointTrajectory, got {type(trajectory).__name__}")
-        self.envelope.check_trajectory(trajectory)
+        trajectory.check(self.envelope)
         return self._execute(trajectory)
 
     @abc.abstractmethod

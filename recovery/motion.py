@@ -5,7 +5,8 @@ and jerk limits (optionally scaled down), its duration a whole number of control
 rate (1 kHz by default, the physics step) into a `JointTrajectory` whose first sample is the current state and whose
 last is the target exactly. Before anything moves the whole trajectory goes through the safety envelope (joint,
 velocity and acceleration limits, workspace, table keep-out by forward kinematics of every sample); the driver's
-`execute` checks it once more and runs it.
+`execute` checks it against its own envelope (a second check by the same envelope object is skipped, see
+`JointTrajectory.check`) and runs it.
 """
 from __future__ import annotations
 
@@ -127,7 +128,7 @@ class MotionPlanner:
         pos[-1], vel[-1], acc[-1] = q1, 0.0, 0.0
         trajectory = JointTrajectory(times, pos, vel, acc)
         if check:
-            self.envelope.check_trajectory(trajectory)
+            trajectory.check(self.envelope)   # remembered: a driver with the same envelope does not check it again
         return trajectory
 
     def plan_from(self, state: JointState, target_q: np.ndarray, **kwargs) -> JointTrajectory:

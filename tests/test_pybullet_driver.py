@@ -57,6 +57,33 @@ def test_a_trajectory_is_tracked_by_the_motors_within_the_urdf_limits(world):
         assert frame.time_s == pytest.approx(world.time_s)
 
 
+def test_a_planned_trajectory_is_checked_once_by_the_drivers_envelope(world, monkeypatch):
+    world.reset(6)
+    with PyBulletDriver(world) as driver:
+        calls = []
+        check = driver.envelope.check_trajectory
+        monkeypatch.setattr(driver.envelope, "check_trajectory", lambda traj: (calls.append(traj), check(traj)))
+        start = driver.joint_state()
+        traj = MotionPlanner(world.robot, driver.envelope).plan_from(start, start.positions_rad + 0.05)
+        assert len(calls) == 1
+        assert driver.execute(traj).completed
+        assert len(calls) == 1                               # passed by this very envelope: not checked again
+        # Planned against another envelope, or made by hand: the driver's envelope checks it.
+        start = driver.joint_state()
+        other = MotionPlanner(world.robot).plan_from(start, start.positions_rad - 0.05)
+        driver.execute(other)
+        assert len(calls) == 2
+        q = np.tile(driver.joint_state().positions_rad, (3, 1))
+        driver.execute(JointTrajectory(np.arange(3) * 1e-3, q, np.zeros((3, 7)), np.zeros((3, 7))))
+        assert len(calls) == 3
+    # What passed cannot change afterwards: the samples cannot be made writeable again.
+    for arr in (traj.times_s, traj.positions_rad, traj.velocities_rad_s, traj.accelerations_rad_s2):
+        with pytest.raises(ValueError):
+            arr.flags.writeable = True
+        with pytest.raises(ValueError):
+            arr[0] = 1.0
+
+
 def test_a_bad_trajectory_sends_nothing(world):
     world.reset(2)
     with PyBulletDriver(world) as driver:
