@@ -96,10 +96,10 @@ class PyBulletDriver(ArmDriver):
 
     def _step(self) -> bool:
         """One physics step; True when the arm touches the table or floor after it."""
-        self.world.step()
-        self.steps += 1
         w = self.world
-        touching = bool(self.arm.contact_points_with(w.table_id) or self.arm.contact_points_with(w.floor_id))
+        w.step()
+        self.steps += 1
+        touching = self.arm.touches(w.table_id) or self.arm.touches(w.floor_id)
         if touching:
             self.table_contact_steps += 1
         return touching
@@ -122,24 +122,28 @@ class PyBulletDriver(ArmDriver):
         dt = self.time_step_s
         t, q, v = trajectory.times_s, trajectory.positions_rad, trajectory.velocities_rad_s
         n_steps = int(np.ceil(trajectory.duration_s / dt - 1e-9))
-        # Motor targets at each step's end time, linearly interpolated between the trajectory's samples.
+        # Motor targets at each step's end time, linearly interpolated between the trajectory's samples, all
+        # computed before the first step; the loop then works on plain floats.
         t_steps = np.minimum(np.arange(1, n_steps + 1) * dt, trajectory.duration_s)
         q_steps = np.column_stack([np.interp(t_steps, t, q[:, j]) for j in range(7)])
         v_steps = np.column_stack([np.interp(t_steps, t, v[:, j]) for j in range(7)])
         t0 = self.world.time_s
         max_err = 0.0
         completed = True
-        for q_target, v_target in zip(q_steps, v_steps):
-            self.arm.command_positions(q_target, v_target)
+        arm = self.arm
+        for q_target, v_target, q_list in zip(q_steps, v_steps, q_steps.tolist()):
+            arm.command_positions(q_target, v_target)
             touching = self._step()
-            err = float(np.max(np.abs(self.arm.joint_positions() - q_target)))
-            max_err = max(max_err, err)
+            # Largest |measured - target| joint angle: max(abs(...)) over floats is np.max(np.abs(...)) exactly.
+            err = max([abs(m - c) for m, c in zip(arm.joint_positions_list(), q_list)])
+            if err > max_err:
+                max_err = err
             if (touching and self.stop_on_table_contact) or err > self.abort_tracking_error_rad:
                 completed = False
-                self.arm.command_positions(self.arm.joint_positions())
+                arm.command_positions(arm.joint_positions())
                 break
         if completed:
-            self.arm.command_positions(q[-1])
+            arm.command_positions(q[-1])
         end = self.joint_state()
         return ExecutionResult(completed, end, max_err, end.time_s - t0)
 

@@ -57,6 +57,54 @@ def test_a_trajectory_is_tracked_by_the_motors_within_the_urdf_limits(world):
         assert frame.time_s == pytest.approx(world.time_s)
 
 
+def _reference_execute(world, traj):
+    """The driver's execution loop as it was written first, for comparison: per-step targets interpolated per joint,
+    one motor call per joint, the tracking error and the arm-table contacts read after every step. Returns
+    (completed, max tracking error rad)."""
+    arm, dt = world.arm, world.scenario.physics.time_step_s
+    n_steps = int(np.ceil(traj.duration_s / dt - 1e-9))
+    t_steps = np.minimum(np.arange(1, n_steps + 1) * dt, traj.duration_s)
+    q_steps = np.column_stack([np.interp(t_steps, traj.times_s, traj.positions_rad[:, j]) for j in range(7)])
+    v_steps = np.column_stack([np.interp(t_steps, traj.times_s, traj.velocities_rad_s[:, j]) for j in range(7)])
+    max_err = 0.0
+    for q_target, v_target in zip(q_steps, v_steps):
+        arm.command_positions_per_joint(q_target, v_target)
+        world.step()
+        touching = bool(arm.contact_points_with(world.table_id) or arm.contact_points_with(world.floor_id))
+        err = float(np.max(np.abs(arm.joint_positions() - q_target)))
+        max_err = max(max_err, err)
+        if touching or err > 0.1:
+            return False, max_err
+    arm.command_positions_per_joint(traj.positions_rad[-1], np.zeros(7))
+    return True, max_err
+
+
+def test_an_execution_is_bitwise_the_reference_loop(world):
+    """Batched motor commands, targets computed before the first step and the float tracking error give the same
+    motion, the same tracking error and the same end state as one motor call per joint and numpy per step."""
+    runs = []
+    for execute in ("driver", "reference"):
+        world.reset(5)
+        world.release()
+        with PyBulletDriver(world) as driver:
+            driver.wait(0.3)
+            start = driver.joint_state()
+            traj = MotionPlanner(world.robot).plan_from(start, start.positions_rad + np.array([0.3, -0.2, 0.3, 0.2,
+                                                                                                -0.4, 0.3, -0.6]))
+            if execute == "driver":
+                result = driver.execute(traj)
+                completed, max_err = result.completed, result.max_tracking_error_rad
+            else:
+                completed, max_err = _reference_execute(world, traj)
+            driver.wait(0.05)
+            runs.append((completed, max_err, world.arm.joint_positions(), world.arm.joint_velocities(),
+                         world.object_state().position_m, world.steps))
+    (c1, e1, q1, v1, o1, n1), (c2, e2, q2, v2, o2, n2) = runs
+    assert c1 and c2 and n1 == n2
+    assert e1 == e2 and 0.0 < e1 < 2e-3
+    assert np.array_equal(q1, q2) and np.array_equal(v1, v2) and np.array_equal(o1, o2)
+
+
 def test_a_planned_trajectory_is_checked_once_by_the_drivers_envelope(world, monkeypatch):
     world.reset(6)
     with PyBulletDriver(world) as driver:
