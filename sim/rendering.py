@@ -26,8 +26,9 @@ from sim.bullet import connect, pb
 from sim.cameras import PinholeCamera
 from sim.objects import ObjectGeometry
 
-BACKGROUND_CACHE_SIZE = 4
-"""Cached backgrounds kept (least recently used dropped first): a wrist and a ceiling view at two arm states."""
+BACKGROUND_CACHE_SIZE = 8
+"""Cached backgrounds kept (least recently used dropped first): the drop's wrist and ceiling views, which every
+episode of a scenario renders at the same release pose, outlive the few new views of one recovery (about 0.5 MB each)."""
 STATE_TOLERANCE = 1e-5
 """Largest change of any scene-state entry (rad or m) for which a cached background is reused."""
 
