@@ -25,10 +25,18 @@ Pipeline for one (7, N) full-scale clip at 48 kHz (an `Observation`'s audio):
 `localise_impacts` runs steps 1 and 2 and returns an `ImpactSet` that depends on the audio only (no calibration), so
 it can be cached per drop; `ImpactSet.bearings(mic_positions_m)` then applies step 3 with a calibration's microphone
 positions. Times are seconds from the clip's first sample (the recording is not synchronised with the cameras).
+
+Cost (a few ms per clip; the features equal those of the whole-clip computation within rounding, onsets exactly):
+the seven channels are high-passed only in windows around the bounce peaks (`perception.highpass`; inside the GCC
+crop of `perception.gcc_features`, when the two share a `HighpassedClip`, only the backward pass runs); the channel
+sum of the high-passed signals for the direct and reverberant energies is seven times the high-passed channel mean
+(the filter is linear), which the peak picker has filtered already; the GCC-PHAT of all impacts runs as one batch,
+its upsampled correlation evaluated at the searched lags only.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -36,9 +44,12 @@ import numpy as np
 
 from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
 from perception.errors import PerceptionError
+from perception.highpass import HighpassedClip, highpass_sos, passes
 
 N_MICS = 7
 PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(N_MICS), 2))   # 21 pairs (i, j), i < j
+_I_IDX = np.array([p[0] for p in PAIRS])
+_J_IDX = np.array([p[1] for p in PAIRS])
 SPEED_OF_SOUND_MPS = 343.0
 
 
@@ -112,23 +123,28 @@ class LocaliserConfig:
         return cls(**data)
 
 
-def _check_audio(audio: np.ndarray) -> np.ndarray:
-    x = np.asarray(audio, dtype=np.float64)
+def _check_shape(audio: np.ndarray) -> np.ndarray:
+    x = np.asarray(audio)
     if x.ndim != 2 or x.shape[0] != N_MICS or x.shape[1] < 64:
         raise LocalisationError(f"audio must be ({N_MICS}, samples) with at least 64 samples, got {np.shape(audio)}")
-    if not np.all(np.isfinite(x)):
-        raise LocalisationError("audio holds NaN or infinite samples")
     return x
+
+
+def _check_finite(clip: HighpassedClip) -> None:
+    # A NaN or infinite sample makes the channel mean non-finite; only a finite mean that overflowed (samples near
+    # 1e308) needs the sample-by-sample look.
+    if not np.all(np.isfinite(clip.mono)) and not np.all(np.isfinite(clip.audio)):
+        raise LocalisationError("audio holds NaN or infinite samples")
 
 
 def highpass(audio: np.ndarray, sample_rate: float, corner_hz: float) -> np.ndarray:
     """(C, N) zero-phase 4th-order Butterworth high-pass (the same filter on every channel keeps their delays)."""
     from scipy import signal
 
-    if not 0.0 < corner_hz < sample_rate / 2:
+    if not passes(corner_hz, sample_rate):
         return np.asarray(audio, dtype=np.float64)
-    sos = signal.butter(4, corner_hz, "highpass", fs=sample_rate, output="sos")
-    return signal.sosfiltfilt(sos, np.asarray(audio, dtype=np.float64), axis=-1)
+    return signal.sosfiltfilt(highpass_sos(float(corner_hz), float(sample_rate)), np.asarray(audio, dtype=np.float64),
+                              axis=-1)
 
 
 @dataclass(frozen=True)
@@ -147,32 +163,69 @@ class Onsets:
 
 
 def detect_onsets(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None,
-                  filtered: np.ndarray | None = None) -> Onsets:
+                  filtered: np.ndarray | None = None, clip: HighpassedClip | None = None) -> Onsets:
     """The impact onsets of a (7, N) clip (see the module docstring, step 1).
 
     Args:
         audio: (7, N) full-scale samples.
         sample_rate: Hz.
         config: localiser settings.
-        filtered: the clip already high-passed at `config.highpass_hz` (saves a filter pass), or None.
+        filtered: the whole clip already high-passed at `config.highpass_hz`, or None (then only windows around the
+            bounce peaks are filtered).
+        clip: the clip's `HighpassedClip` (shares its filtered signals with other features), or None.
     """
+    cfg = config or LocaliserConfig()
+    x = _check_shape(audio)
+    clip = clip if clip is not None else HighpassedClip(x, float(sample_rate))
+    _check_finite(clip)
+    return _detect_onsets(clip, cfg, filtered)
+
+
+def _envelope_window(cfg: LocaliserConfig, fs: float) -> int:
+    return max(1, int(round(cfg.onset_env_s * fs)))
+
+
+def _search_windows(peak_times_s: np.ndarray, n: int, cfg: LocaliserConfig, fs: float) -> list[tuple[int, int]]:
+    """(lo, hi) sample range searched for each bounce peak's onset."""
+    back, ahead = int(round(cfg.search_back_s * fs)), int(round(cfg.search_ahead_s * fs))
+    out = []
+    for tp in peak_times_s:
+        ip = int(round(tp * fs))
+        out.append((max(0, ip - back), min(n, ip + ahead + 1)))
+    return out
+
+
+def _detect_onsets(clip: HighpassedClip, cfg: LocaliserConfig, filtered: np.ndarray | None = None) -> Onsets:
     from scipy.ndimage import uniform_filter1d
 
-    cfg = config or LocaliserConfig()
-    x = _check_audio(audio)
-    fs = float(sample_rate)
-    peaks = detect_bounce_peaks(x, int(sample_rate), 0.0, cfg.peak_picker)
-    hp = highpass(x, fs, cfg.highpass_hz) if filtered is None else filtered
-    env = uniform_filter1d((hp * hp).sum(axis=0), max(1, int(round(cfg.onset_env_s * fs))), mode="nearest")
-    n = env.shape[0]
-    back, ahead = int(round(cfg.search_back_s * fs)), int(round(cfg.search_ahead_s * fs))
+    fs = clip.sample_rate
+    n = clip.n_samples
+    peaks = detect_bounce_peaks(clip.audio, int(fs), 0.0, cfg.peak_picker, clip=clip)
+    size = _envelope_window(cfg, fs)
+    windows = _search_windows(peaks.times_s, n, cfg, fs)
+    # The envelope at sample i averages the squared channel sum over [i - size // 2, i - size // 2 + size); `size`
+    # samples of margin on each side make each window's envelope that of the whole clip (its edges, where 'nearest'
+    # repeats the first or last sample, only where the window reaches them). The GCC window of `localise_impacts`
+    # (pre_onset_s before an onset, window_s long) falls inside the same filtered span.
+    pre, win = int(round(cfg.pre_onset_s * fs)), int(round(cfg.window_s * fs))
+    if filtered is None:
+        clip.prepare_channels(cfg.highpass_hz, [(lo - size - pre, hi + size + win) for lo, hi in windows])
+    spans = [(lo, hi, max(0, lo - size), min(n, hi + size)) for lo, hi in windows]
+    envelopes: dict[int, np.ndarray] = {}
+    by_length: dict[int, list[int]] = {}                 # windows of one length are smoothed in one call
+    for w, (lo, hi, a, b) in enumerate(spans):
+        if hi - lo >= 3:
+            by_length.setdefault(b - a, []).append(w)
+    for members in by_length.values():
+        hp = np.stack([filtered[:, a:b] if filtered is not None else clip.channels_zero_phase(cfg.highpass_hz, a, b)
+                       for _, _, a, b in (spans[w] for w in members)])                  # (windows, 7, length)
+        env = uniform_filter1d((hp * hp).sum(axis=1), size, axis=-1, mode="nearest")
+        envelopes.update(zip(members, env))
     onsets, peak_t, levels = [], [], []
-    for tp, lv in zip(peaks.times_s, peaks.levels_db):
-        ip = int(round(tp * fs))
-        lo, hi = max(0, ip - back), min(n, ip + ahead + 1)
+    for w, ((lo, hi, a, _), tp, lv) in enumerate(zip(spans, peaks.times_s, peaks.levels_db)):
         if hi - lo < 3:
             continue
-        seg = env[lo:hi]
+        seg = envelopes[w][lo - a:hi - a]
         imax = int(np.argmax(seg))
         below = np.flatnonzero(seg[:imax + 1] < cfg.onset_fraction * seg[imax])
         i_on = lo + (int(below[-1]) + 1 if len(below) else 0)
@@ -201,33 +254,68 @@ def pair_delays(segment: np.ndarray, sample_rate: float, config: LocaliserConfig
         delays_s: (21,) tau_ij = t_i - t_j for the pairs of `PAIRS` (s).
         strengths: (21,) GCC-PHAT peak heights (about 1 for a coherent pair, near 0 for noise).
     """
-    cfg = config or LocaliserConfig()
     seg = np.asarray(segment, dtype=np.float64)
     if seg.ndim != 2 or seg.shape[0] != N_MICS or seg.shape[1] < 8:
         raise LocalisationError(f"segment must be ({N_MICS}, samples >= 8), got {seg.shape}")
+    d, s = pair_delays_batch(seg[None], sample_rate, config)
+    return d[0], s[0]
+
+
+@functools.lru_cache(maxsize=16)
+def _gcc_setup(length: int, sample_rate: float, band_lo: float, band_hi: float, upsample: int, max_lag_s: float
+               ) -> tuple[np.ndarray, int, slice, int, np.ndarray]:
+    """What `pair_delays_batch` needs for L-sample windows: (taper (L,), nfft, the band's rfft bins as a slice,
+    max_lag (upsampled samples), the inverse-DFT matrix (2 * band bins, 2 * max_lag + 1))."""
+    nfft = 1 << int(np.ceil(np.log2(2 * length)))
+    taper = np.hanning(length + 2)[1:-1] ** 0.5          # soft edges, little loss of the direct sound
+    taper.flags.writeable = False
+    freqs = np.fft.rfftfreq(nfft, 1.0 / sample_rate)
+    inside = np.flatnonzero((freqs >= band_lo) & (freqs <= band_hi))
+    band = slice(int(inside[0]), int(inside[-1]) + 1) if len(inside) else slice(0, 0)
+    n_up = nfft * upsample
+    max_lag = int(np.ceil(max_lag_s * sample_rate * upsample))
+    # The zero-padded inverse real FFT of n_up points at lags -max_lag..max_lag only: r[l] = sum_k w_k / n_up *
+    # (Re C_k cos(2 pi k l / n_up) - Im C_k sin(2 pi k l / n_up)), w_k = 2 except 1 at DC and Nyquist (whose
+    # imaginary parts the inverse FFT ignores); scaled so that a coherent pair peaks near 1.
+    k = np.arange(band.start, band.stop)
+    lags = np.arange(-max_lag, max_lag + 1)
+    phase = 2.0 * np.pi * np.outer(k, lags) / n_up
+    edge = (k == 0) | (2 * k == n_up)
+    w = np.where(edge, 1.0, 2.0)[:, None] / n_up * (n_up / max(1, len(inside)) / 2.0)
+    sin = np.where(edge[:, None], 0.0, np.sin(phase))
+    idft = np.concatenate([w * np.cos(phase), -w * sin], axis=0)
+    idft.flags.writeable = False
+    return taper, nfft, band, max_lag, idft
+
+
+def pair_delays_batch(segments: np.ndarray, sample_rate: float, config: LocaliserConfig | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """`pair_delays` of K (7, L) segments at once: (K, 7, L) -> delays_s (K, 21) s, strengths (K, 21).
+
+    The upsampled cross-correlation is evaluated at the searched lags only (a matrix product with the inverse DFT
+    of those lags: the same values as the zero-padded inverse FFT, within rounding, a few times cheaper).
+    """
+    cfg = config or LocaliserConfig()
+    seg = np.asarray(segments, dtype=np.float64)
+    if seg.ndim != 3 or seg.shape[1] != N_MICS or seg.shape[2] < 8:
+        raise LocalisationError(f"segments must be (K, {N_MICS}, samples >= 8), got {seg.shape}")
     fs = float(sample_rate)
-    L = seg.shape[1]
-    nfft = 1 << int(np.ceil(np.log2(2 * L)))
-    taper = np.hanning(L + 2)[1:-1] ** 0.5            # soft edges, little loss of the direct sound
-    X = np.fft.rfft(seg * taper, n=nfft, axis=1)      # (7, nfft/2 + 1)
-    freqs = np.fft.rfftfreq(nfft, 1.0 / fs)
-    band = (freqs >= cfg.band_hz[0]) & (freqs <= cfg.band_hz[1])
-    i_idx = np.array([p[0] for p in PAIRS])
-    j_idx = np.array([p[1] for p in PAIRS])
-    cross = X[i_idx] * np.conj(X[j_idx])               # (21, F)
-    cross = np.where(band[None], cross / np.maximum(np.abs(cross), 1e-30), 0.0)
-    n_up = nfft * cfg.upsample
-    r = np.fft.irfft(cross, n=n_up, axis=1) * (n_up / max(1, int(band.sum())) / 2.0)   # peak ~1 when coherent
-    max_lag = int(np.ceil(cfg.max_lag_s * fs * cfg.upsample))
-    lags = np.concatenate([r[:, n_up - max_lag:], r[:, :max_lag + 1]], axis=1)       # lags -max_lag..max_lag
-    k = np.argmax(lags, axis=1)
-    rows = np.arange(len(PAIRS))
-    km = np.clip(k - 1, 0, lags.shape[1] - 1)
-    kp = np.clip(k + 1, 0, lags.shape[1] - 1)
-    d = _parabolic(lags[rows, km], lags[rows, k], lags[rows, kp])
-    d = np.where((k == 0) | (k == lags.shape[1] - 1), 0.0, d)
+    K, _, L = seg.shape
+    taper, nfft, band, max_lag, idft = _gcc_setup(L, fs, float(cfg.band_hz[0]), float(cfg.band_hz[1]),
+                                                  int(cfg.upsample), float(cfg.max_lag_s))
+    X = np.fft.rfft(seg * taper, n=nfft, axis=-1)[..., band]          # (K, 7, band bins)
+    cross = X[:, _I_IDX] * np.conj(X[:, _J_IDX])                       # (K, 21, band bins)
+    cross /= np.maximum(np.abs(cross), 1e-30)                          # PHAT
+    lags = np.concatenate([cross.real, cross.imag], axis=-1) @ idft    # (K, 21, 2 max_lag + 1): lags -max_lag..
+    k = np.argmax(lags, axis=-1)                                       # (K, 21)
+    width = lags.shape[-1]
+    peak = np.take_along_axis(lags, k[..., None], axis=-1)[..., 0]
+    y_m = np.take_along_axis(lags, np.clip(k - 1, 0, width - 1)[..., None], axis=-1)[..., 0]
+    y_p = np.take_along_axis(lags, np.clip(k + 1, 0, width - 1)[..., None], axis=-1)[..., 0]
+    d = _parabolic(y_m, peak, y_p)
+    d = np.where((k == 0) | (k == width - 1), 0.0, d)
     lag_up = k - max_lag + d
-    return lag_up / (fs * cfg.upsample), lags[rows, k]
+    return lag_up / (fs * cfg.upsample), peak
 
 
 @dataclass(frozen=True)
@@ -254,12 +342,7 @@ class ImpactSet:
 
     def bearings(self, mic_positions_m: np.ndarray, speed_of_sound_mps: float = SPEED_OF_SOUND_MPS) -> "Bearings":
         """The plane-wave bearing of every impact (see `plane_wave_bearing`)."""
-        mics = check_mic_positions(mic_positions_m)
-        out = [plane_wave_bearing(self.delays_s[k], mics, self.strengths[k]) for k in range(len(self))]
-        if not out:
-            return Bearings(np.zeros(0), np.zeros(0), np.zeros(0))
-        az, speed, res = (np.array(v, dtype=float) for v in zip(*out))
-        return Bearings(az, speed, res)
+        return Bearings(*plane_wave_bearings(self.delays_s, mic_positions_m, self.strengths))
 
     # --- a flat array form for caches: (max_impacts, 1 + 3 + 2 * 21) with NaN rows beyond K ---------------------
     ROW = 3 + 2 + 2 * len(PAIRS)
@@ -332,8 +415,25 @@ def plane_wave_bearing(delays_s: np.ndarray, mic_positions_m: np.ndarray, weight
     if tau.shape != (len(PAIRS),):
         raise LocalisationError(f"delays_s must be ({len(PAIRS)},), got {np.shape(delays_s)}")
     mics = check_mic_positions(mic_positions_m)
-    D = np.array([mics[i, :2] - mics[j, :2] for i, j in PAIRS])       # (21, 2)
-    w = np.ones(len(PAIRS)) if weights is None else np.clip(np.asarray(weights, dtype=float).reshape(-1), 0, None)
+    w = np.ones(len(PAIRS)) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
+    return _plane_wave_fit(tau, w, mics[_I_IDX, :2] - mics[_J_IDX, :2])
+
+
+def plane_wave_bearings(delays_s: np.ndarray, mic_positions_m: np.ndarray, weights: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`plane_wave_bearing` of K impacts: delays_s, weights (K, 21) -> azimuth_rad, apparent_speed_mps,
+    residual_s (K,) each."""
+    mics = check_mic_positions(mic_positions_m)
+    D = mics[_I_IDX, :2] - mics[_J_IDX, :2]
+    tau = np.asarray(delays_s, dtype=float).reshape(-1, len(PAIRS))
+    w = np.asarray(weights, dtype=float).reshape(-1, len(PAIRS))
+    out = np.array([_plane_wave_fit(t, wk, D) for t, wk in zip(tau, w)], dtype=float).reshape(-1, 3)
+    return out[:, 0], out[:, 1], out[:, 2]
+
+
+def _plane_wave_fit(tau: np.ndarray, weights: np.ndarray, D: np.ndarray) -> tuple[float, float, float]:
+    """The fit of `plane_wave_bearing` for (21,) delays and raw weights over the (21, 2) pair baselines D."""
+    w = np.clip(weights, 0, None)
     ok = np.isfinite(tau) & np.isfinite(w)
     sw = np.sqrt(np.where(ok, w, 0.0)) + 1e-9 * ok
     A = -D * sw[:, None]
@@ -344,17 +444,25 @@ def plane_wave_bearing(delays_s: np.ndarray, mic_positions_m: np.ndarray, weight
     return float(np.arctan2(s[1], s[0])), (1.0 / norm if norm > 0 else float("inf")), resid
 
 
-def localise_impacts(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None) -> ImpactSet:
+def localise_impacts(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None,
+                     clip: HighpassedClip | None = None) -> ImpactSet:
     """Onsets and GCC-PHAT pair delays of every impact of a (7, N) clip (module docstring, steps 1-2).
+
+    Args:
+        audio: (7, N) full-scale samples.
+        sample_rate: Hz.
+        config: localiser settings.
+        clip: the clip's `HighpassedClip`, to share its filtered signals with other features (None: made here).
 
     Raises:
         LocalisationError: the audio is not (7, N) finite samples.
     """
     cfg = config or LocaliserConfig()
-    x = _check_audio(audio)
+    x = _check_shape(audio)
     fs = float(sample_rate)
-    hp = highpass(x, fs, cfg.highpass_hz)
-    on = detect_onsets(x, int(sample_rate), cfg, filtered=hp)
+    clip = clip if clip is not None else HighpassedClip(x, fs)
+    _check_finite(clip)
+    on = _detect_onsets(clip, cfg)
     k = min(len(on.times_s), cfg.max_impacts)
     on = Onsets(on.times_s[:k], on.peak_times_s[:k], on.levels_db[:k])
     pre, win = int(round(cfg.pre_onset_s * fs)), int(round(cfg.window_s * fs))
@@ -364,19 +472,20 @@ def localise_impacts(audio: np.ndarray, sample_rate: int, config: LocaliserConfi
     strengths = np.zeros((k, len(PAIRS)))
     direct = np.full(k, np.nan)
     drr = np.full(k, np.nan)
-    mono = hp.sum(axis=0)
-    for m, t in enumerate(on.times_s):
-        i0 = int(round(t * fs)) - pre
-        i0 = min(max(0, i0), max(0, n - win))
-        seg = hp[:, i0:i0 + win]
-        if seg.shape[1] < 8:
-            continue
-        delays[m], strengths[m] = pair_delays(seg, fs, cfg)
-        e_direct = float(np.mean(mono[i0:i0 + win] ** 2))
-        tail = mono[i0 + tail0:i0 + tail1]
-        e_tail = float(np.mean(tail ** 2)) if len(tail) else float("nan")
-        direct[m] = 10.0 * np.log10(max(e_direct, 1e-30))
-        drr[m] = 10.0 * np.log10(max(e_direct, 1e-30) / max(e_tail, 1e-30)) if np.isfinite(e_tail) else np.nan
+    starts = [min(max(0, int(round(t * fs)) - pre), max(0, n - win)) for t in on.times_s]
+    if k == 0 or min(win, n) < 8:                   # no impact, or windows too short for GCC-PHAT
+        return ImpactSet(on, delays, strengths, direct, drr)
+    segs = np.stack([clip.channels_zero_phase(cfg.highpass_hz, i0, i0 + win) for i0 in starts])
+    delays[:], strengths[:] = pair_delays_batch(segs, fs, cfg)
+    # The channel sum of the high-passed signals: N_MICS times the high-passed mean (the filter is linear).
+    mono = N_MICS * clip.mono_zero_phase(cfg.highpass_hz)
+    i0 = np.asarray(starts)
+    e_direct = np.maximum(np.mean(mono[i0[:, None] + np.arange(min(win, n))] ** 2, axis=1), 1e-30)
+    direct[:] = 10.0 * np.log10(e_direct)
+    for m in range(k):                                   # the tail may run past the clip's end: its own length
+        tail = mono[i0[m] + tail0:i0[m] + tail1]
+        if len(tail):
+            drr[m] = 10.0 * np.log10(e_direct[m] / max(float(np.mean(tail ** 2)), 1e-30))
     return ImpactSet(on, delays, strengths, direct, drr)
 
 
@@ -402,9 +511,7 @@ def near_field_range(delays_s: np.ndarray, strengths: np.ndarray, mic_positions_
     c = mics[:, :2].mean(axis=0)
     pts = np.column_stack([c[0] + r * np.cos(azimuth_rad), c[1] + r * np.sin(azimuth_rad), np.full(len(r), source_z_m)])
     t = np.linalg.norm(pts[:, None, :] - mics[None], axis=2) / speed_of_sound_mps          # (G, 7)
-    i_idx = np.array([p[0] for p in PAIRS])
-    j_idx = np.array([p[1] for p in PAIRS])
-    model = t[:, i_idx] - t[:, j_idx]                                                       # (G, 21)
+    model = t[:, _I_IDX] - t[:, _J_IDX]                                                       # (G, 21)
     tau = np.asarray(delays_s, dtype=float)
     w = np.clip(np.nan_to_num(np.asarray(strengths, dtype=float)), 0, None)
     ok = np.isfinite(tau)
@@ -426,5 +533,6 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["PAIRS", "N_MICS", "SPEED_OF_SOUND_MPS", "LocaliserConfig", "LocalisationError", "Onsets", "ImpactSet",
-           "Bearings", "detect_onsets", "pair_delays", "plane_wave_bearing", "localise_impacts", "expected_delays",
+           "Bearings", "detect_onsets", "pair_delays", "pair_delays_batch", "plane_wave_bearing", "plane_wave_bearings",
+           "localise_impacts", "expected_delays",
            "azimuth_to", "wrap_angle", "near_field_range", "highpass", "check_mic_positions"]

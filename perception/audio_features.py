@@ -208,24 +208,28 @@ class BouncePeaks:
 
 
 def detect_bounce_peaks(audio: np.ndarray, sample_rate: int, start_time_s: float = 0.0,
-                        config: PeakPickerConfig | None = None) -> BouncePeaks:
-    """Impact peaks of a (7, N) or (N,) clip: mixed down, high-passed RMS envelope above a noise-floor threshold."""
+                        config: PeakPickerConfig | None = None, clip=None) -> BouncePeaks:
+    """Impact peaks of a (7, N) or (N,) clip: mixed down, high-passed RMS envelope above a noise-floor threshold.
+
+    `clip`: the clip's `perception.highpass.HighpassedClip`, to share its filtered mean with other features (None:
+    made here).
+    """
     from scipy import signal
     from scipy.ndimage import uniform_filter1d
 
+    from perception.highpass import HighpassedClip
+
     cfg = config or PeakPickerConfig()
-    x = np.asarray(audio, dtype=np.float64)
-    if x.ndim == 2:
-        x = x.mean(axis=0)
-    if x.ndim != 1 or len(x) < 64:
-        raise ValueError(f"audio: expected a (channels, samples) or (samples,) clip, got shape {np.shape(audio)}")
+    shape = np.shape(audio)
+    if len(shape) not in (1, 2) or shape[-1] < 64:
+        raise ValueError(f"audio: expected a (channels, samples) or (samples,) clip, got shape {shape}")
     fs = float(sample_rate)
-    if 0.0 < cfg.highpass_hz < fs / 2:
-        sos = signal.butter(4, cfg.highpass_hz, "highpass", fs=fs, output="sos")
-        x = signal.sosfiltfilt(sos, x)
+    if clip is None:
+        clip = HighpassedClip(audio, fs)
+    x = clip.mono_zero_phase(cfg.highpass_hz)       # the channel mean itself when the corner is out of range
     win = max(1, int(round(cfg.window_s * fs)))
     hop = max(1, int(round(cfg.hop_s * fs)))
-    env = np.sqrt(np.maximum(uniform_filter1d(x * x, win, mode="nearest"), 0.0))[::hop]
+    env = np.sqrt(np.maximum(uniform_filter1d(x * x, win, mode="nearest")[::hop], 0.0))
     floor = float(np.percentile(env, cfg.floor_percentile))
     if not floor > 0.0:
         floor = float(env[env > 0].min()) if np.any(env > 0) else 1e-12

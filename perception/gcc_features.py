@@ -21,10 +21,17 @@ Input (7, N) float32 full-scale audio at 48 kHz (an `Observation`'s audio). Step
 
 Output (frames, 21 * (2 * max_lag + 1) + 7) float32; with the defaults (1.0 s, 512 / 256 samples, max_lag 12):
 (186, 532).
+
+Cost (a few ms per clip): the high-passed channel mean of step 1 and the crop's high-passed channels come from a
+`perception.highpass.HighpassedClip` that the classical localiser of the same drop shares; frames are formed from
+whole hops; the inverse FFT of step 4 is evaluated at the 2 * max_lag + 1 lags only (a matrix product; equal to the
+full inverse FFT within float32 rounding: about 1e-6 at most, a last-digit change in 0.05 % of the float16 values the
+training cache stores).
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -32,6 +39,8 @@ from itertools import combinations
 
 import numpy as np
 import scipy.fft
+
+from perception.highpass import HighpassedClip, highpass_sos
 
 N_CHANNELS = 7
 PAIRS = tuple(combinations(range(N_CHANNELS), 2))   # 21 (i, j), i < j
@@ -84,65 +93,148 @@ class GccConfig:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:12]
 
 
-def onset_sample(audio: np.ndarray, config: GccConfig) -> int:
+def _clip_for(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | None) -> HighpassedClip:
+    if clip is not None and clip.sample_rate == float(config.sample_rate):
+        return clip
+    return HighpassedClip(audio, config.sample_rate)
+
+
+def onset_sample(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | None = None) -> int:
     """Index of the crop's first sample: `pre_onset_s` before the first impact found in the audio (>= 0).
 
     The first impact is the first 1 ms frame of the high-passed channel mean whose energy is `onset_db` above the
-    clip's noise floor (its 20th-percentile frame); the clip start when no frame is.
+    clip's noise floor (its 20th-percentile frame); the clip start when no frame is. `clip`: the clip's
+    `HighpassedClip` (shares the filtered mean with other features), or None.
     """
-    from scipy import signal
-
-    x = np.asarray(audio, dtype=np.float64).mean(axis=0)
-    sos = signal.butter(4, config.highpass_hz, "highpass", fs=config.sample_rate, output="sos")
-    hp = signal.sosfilt(sos, x)
+    n_total = np.shape(audio)[-1]
+    hp = _clip_for(audio, config, clip).mono_causal(config.highpass_hz)
     step = config.sample_rate // 1000
     n = len(hp) // step
-    energy = np.mean(hp[:n * step].reshape(n, step) ** 2, axis=1) + 1e-30
+    frames = hp[:n * step].reshape(n, step)
+    energy = np.einsum("ij,ij->i", frames, frames) / step + 1e-30
     floor = np.percentile(energy, 20.0)
     above = np.flatnonzero(10.0 * np.log10(energy / floor) > config.onset_db)
     if len(above) == 0:
         return 0
     start = int(above[0] * step - round(config.pre_onset_s * config.sample_rate))
-    return int(np.clip(start, 0, max(0, len(x) - config.window_samples)))
+    return int(np.clip(start, 0, max(0, n_total - config.window_samples)))
 
 
-def _highpass(audio: np.ndarray, config: GccConfig) -> np.ndarray:
+def _frame_energy(hp: np.ndarray, config: GccConfig) -> np.ndarray:
+    """(frames, C) mean square of each `frame`-sample frame (every `hop` samples) of a (C, window) signal.
+
+    When frames are whole numbers of hops, per-hop sums are added instead of gathering every frame (a frame's sum
+    then groups its additions differently: equal within rounding).
+    """
+    cfg = config
+    per = cfg.frame // cfg.hop
+    if cfg.frame % cfg.hop == 0 and per >= 1:
+        n_blocks = cfg.n_frames + per - 1
+        h = hp[:, :n_blocks * cfg.hop].reshape(hp.shape[0], n_blocks, cfg.hop)
+        blocks = np.einsum("cbk,cbk->cb", h, h)                                  # (C, blocks) sums of squares
+        total = blocks[:, :cfg.n_frames].copy()
+        for k in range(1, per):
+            total += blocks[:, k:k + cfg.n_frames]
+        return (total / cfg.frame).T
+    idx = np.arange(cfg.n_frames)[:, None] * cfg.hop + np.arange(cfg.frame)[None, :]
+    frames = hp[:, idx]
+    return np.mean(frames * frames, axis=-1).T
+
+
+def _windowed_frames(seg: np.ndarray, active: np.ndarray, config: GccConfig, out: np.ndarray) -> None:
+    """Write the Hann-windowed frames `active` of a (C, window) segment into `out` (C, len(active), frame): the
+    product in float64 (float32 samples convert exactly), rounded once to float32 as `astype` would."""
+    cfg = config
+    w = _frame_window(cfg.frame)
+    per = cfg.frame // cfg.hop
+    if cfg.frame % cfg.hop == 0:            # a frame is `per` consecutive hops: index whole hops, not every sample
+        blocks = seg[:, :(cfg.n_frames + per - 1) * cfg.hop].reshape(seg.shape[0], -1, cfg.hop)
+        for k in range(per):
+            part = slice(k * cfg.hop, (k + 1) * cfg.hop)
+            np.multiply(blocks[:, active + k], w[part], out=out[..., part], casting="same_kind")
+    else:
+        idx = active[:, None] * cfg.hop + np.arange(cfg.frame)[None, :]
+        out[...] = seg[:, idx] * w
+
+
+@functools.lru_cache(maxsize=8)
+def _lag_idft(n_fft: int, n_bins: int, max_lag: int) -> np.ndarray:
+    """(2 * n_bins, 2 * max_lag + 1) float32 matrix M: for a one-sided spectrum C (n_bins of n_fft // 2 + 1, the rest
+    zero) stored as interleaved (re, im) pairs, C @ M is `numpy.fft.irfft(C, n_fft)` at lags -max_lag..max_lag
+    (lag -l at index n_fft - l): sum_k w_k / n_fft (Re C_k cos(2 pi k l / n_fft) - Im C_k sin(2 pi k l / n_fft)),
+    w_k = 2 except 1 at DC and Nyquist (whose imaginary parts the inverse FFT ignores). Evaluating 25 of 1024 lags
+    this way costs a fraction of the whole inverse FFT; the values agree with it within float32 rounding."""
+    k = np.arange(n_bins)[:, None]
+    lags = np.arange(-max_lag, max_lag + 1)[None, :]
+    phase = 2.0 * np.pi * k * lags / n_fft
+    edge = (k == 0) | (2 * k == n_fft)
+    w = np.where(edge, 1.0, 2.0) / n_fft
+    m = np.empty((2 * n_bins, 2 * max_lag + 1))
+    m[0::2] = w * np.cos(phase)
+    m[1::2] = np.where(edge, 0.0, -w * np.sin(phase))
+    m = m.astype(np.float32)
+    m.flags.writeable = False
+    return m
+
+
+@functools.lru_cache(maxsize=8)
+def _frame_window(frame: int) -> np.ndarray:
+    w = np.hanning(frame)
+    w.flags.writeable = False
+    return w
+
+
+def gcc_features(audio: np.ndarray, config: GccConfig | None = None, clip: HighpassedClip | None = None
+                 ) -> np.ndarray:
+    """(frames, features) float32 GCC-PHAT + level features of one (7, N) clip (see the module docstring).
+
+    `clip`: the clip's `perception.highpass.HighpassedClip` (shares the filtered channel mean with other features),
+    or None.
+    """
     from scipy import signal
 
-    sos = signal.butter(4, config.highpass_hz, "highpass", fs=config.sample_rate, output="sos")
-    return signal.sosfilt(sos, audio, axis=-1)
-
-
-def gcc_features(audio: np.ndarray, config: GccConfig | None = None) -> np.ndarray:
-    """(frames, features) float32 GCC-PHAT + level features of one (7, N) clip (see the module docstring)."""
     cfg = config or GccConfig()
-    x = np.asarray(audio, dtype=np.float64)
-    if x.ndim != 2 or x.shape[0] != N_CHANNELS:
-        raise ValueError(f"audio must be ({N_CHANNELS}, samples), got shape {x.shape}")
-    start = onset_sample(x, cfg)
-    seg = x[:, start:start + cfg.window_samples]
+    a = np.asarray(audio)
+    if a.ndim != 2 or a.shape[0] != N_CHANNELS:
+        raise ValueError(f"audio must be ({N_CHANNELS}, samples), got shape {a.shape}")
+    clip = _clip_for(a, cfg, clip)
+    start = onset_sample(a, cfg, clip)
+    stop = start + cfg.window_samples
+    seg = a[:, start:stop]              # the frames are windowed in float64, so float32 samples need no copy here
     if seg.shape[1] < cfg.window_samples:                      # a short clip: zero-pad its end
-        seg = np.pad(seg, ((0, 0), (0, cfg.window_samples - seg.shape[1])))
-    idx = np.arange(cfg.n_frames)[:, None] * cfg.hop + np.arange(cfg.frame)[None, :]   # (frames, frame)
-    hp = _highpass(seg, cfg)[:, idx]                                                   # (7, frames, frame)
-    energy = np.mean(hp * hp, axis=-1).T + 1e-20                                       # (frames, 7)
+        seg = np.pad(np.asarray(seg, dtype=np.float64), ((0, 0), (0, cfg.window_samples - seg.shape[1])))
+        hp = signal.sosfilt(highpass_sos(cfg.highpass_hz, cfg.sample_rate), seg, axis=-1)
+    else:                                                      # kept in the clip for the localiser's windows
+        hp = clip.channels_causal(cfg.highpass_hz, start, stop)
+    energy = _frame_energy(hp, cfg) + 1e-20                                            # (frames, 7)
     floor = np.percentile(energy, 20.0, axis=0, keepdims=True)
     level = np.log10(energy / floor)                                                   # decades above the floor
     # Frames of background only carry noise lags: GCC-PHAT only where the channel mean is gate_db above the floor.
     active = np.flatnonzero(10.0 * level.mean(axis=1) > cfg.gate_db)
     gcc = np.zeros((cfg.n_frames, len(PAIRS), cfg.n_lags), dtype=np.float32)
     if len(active):
-        frames = (seg[:, idx[active]] * np.hanning(cfg.frame)).astype(np.float32)     # (7, active, frame)
         n_fft = 2 * cfg.frame
+        # The zero padding is written here rather than left to the FFT (which would copy every frame once more).
+        frames = np.zeros((N_CHANNELS, len(active), n_fft), dtype=np.float32)
+        _windowed_frames(seg, active, cfg, frames[..., :cfg.frame])                  # (7, active, frame) float32
         n_bins = int(cfg.max_freq_hz / cfg.sample_rate * n_fft) + 1
-        spec = scipy.fft.rfft(frames, n=n_fft, axis=-1)[..., :n_bins]                 # (7, active, bins)
+        spec = scipy.fft.rfft(frames, axis=-1)[..., :n_bins]                          # (7, active, bins)
         # PHAT: X_i conj(X_j) / |X_i X_j| = (X_i / |X_i|) conj(X_j / |X_j|); bins above max_freq_hz left out.
-        spec /= np.maximum(np.abs(spec), 1e-20)
-        i, j = np.array(PAIRS).T
-        cc = scipy.fft.irfft(spec[i] * np.conj(spec[j]), n=n_fft, axis=-1)            # (21, active, n_fft)
-        # Lags -L..L; cc peaks at lag d when x_i(t) = x_j(t - d), so positive d = the sound reached j first.
-        lags = np.concatenate([cc[..., -cfg.max_lag:], cc[..., :cfg.max_lag + 1]], axis=-1)
-        gcc[active] = np.transpose(lags, (1, 0, 2))
+        # Dividing a complex number by a real one c is computed as (re * (1 / c), im * (1 / c)) by numpy: the same
+        # products, written out on the float32 parts, skip its general complex division.
+        inv = np.float32(1.0) / np.maximum(np.abs(spec), np.float32(1e-20))
+        parts = spec.view(np.float32)
+        parts[..., 0::2] *= inv
+        parts[..., 1::2] *= inv
+        conj = np.conj(spec)
+        idft = _lag_idft(n_fft, n_bins, cfg.max_lag)                                # (2 bins, lags) float32
+        p = 0
+        for i in range(N_CHANNELS - 1):                      # the pairs (i, i+1..6) of each i, in `PAIRS` order
+            m = N_CHANNELS - 1 - i
+            cross = spec[i][None] * conj[i + 1:]                                      # (m, active, bins) complex64
+            # The inverse FFT at lags -L..L only: (re, im) pairs times the inverse-DFT matrix (`_lag_idft`).
+            gcc[active, p:p + m] = np.transpose(cross.view(np.float32) @ idft, (1, 0, 2))
+            p += m
     return np.concatenate([gcc.reshape(cfg.n_frames, -1), level.astype(np.float32)], axis=1)
 
 

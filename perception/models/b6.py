@@ -43,8 +43,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from perception.acoustic_localisation import (PAIRS, SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
-                                              check_mic_positions, localise_impacts, near_field_range, plane_wave_bearing,
-                                              wrap_angle)
+                                              check_mic_positions, localise_impacts, near_field_range,
+                                              plane_wave_bearings, wrap_angle)
+from perception.highpass import HighpassedClip
 from perception.models.base import EndPointModel, Prediction, register
 from perception.observation import Calibration, Observation, ObservationError
 from perception.track_features import end_velocity, n_real_points
@@ -122,9 +123,12 @@ def impact_cache_config(localiser: LocaliserConfig) -> dict:
     return {"version": IMPACT_FEATURES_VERSION, "localiser": localiser.to_dict()}
 
 
-def impact_array(observation: Observation, localiser: LocaliserConfig) -> np.ndarray:
-    """(max_impacts, 47) impact array of one observation's audio (`ImpactSet.to_array`)."""
-    return localise_impacts(observation.audio, observation.sample_rate, localiser).to_array(localiser.max_impacts)
+def impact_array(observation: Observation, localiser: LocaliserConfig, clip: HighpassedClip | None = None
+                 ) -> np.ndarray:
+    """(max_impacts, 47) impact array of one observation's audio (`ImpactSet.to_array`). `clip`: the audio's
+    `perception.highpass.HighpassedClip` when other features of the drop share its filtered signals, or None."""
+    impacts = localise_impacts(observation.audio, observation.sample_rate, localiser, clip)
+    return impacts.to_array(localiser.max_impacts)
 
 
 def dataset_impacts(ds, localiser: LocaliserConfig, progress: bool = True, cache_dir=None) -> np.ndarray:
@@ -216,9 +220,8 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     t = imp.onsets.times_s
     L = imp.onsets.levels_db
     if K:
-        bearings = [plane_wave_bearing(imp.delays_s[k], mics, imp.strengths[k]) for k in range(K)]
-        az = np.array([b[0] for b in bearings])
-        speed_ratio = np.array([b[1] for b in bearings]) / config.speed_of_sound_mps
+        az, speed, _ = plane_wave_bearings(imp.delays_s, mics, imp.strengths)
+        speed_ratio = speed / config.speed_of_sound_mps
         q = np.nanmean(imp.strengths, axis=1)
         good = (q >= config.good_strength) & (np.abs(speed_ratio - 1.0) <= config.good_speed_tolerance)
     else:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.gcc_features import GccConfig, gcc_features, onset_sample, srp_matrix
+from perception.highpass import HighpassedClip
 from perception.observation import Calibration, Observation, ObservationError
 
 XY_SCALE_M = 0.1
@@ -79,17 +80,18 @@ def srp_frames(gcc_frames: np.ndarray, calibration: Calibration, config: GccConf
 _SRP_CACHE: dict = {}
 
 
-def gcc_input(observation: Observation, config: GccConfig) -> np.ndarray:
-    """(T, D) float16 GCC-PHAT frames of one observation (cached per drop during training)."""
-    return gcc_features(observation.audio, config).astype(np.float16)
+def gcc_input(observation: Observation, config: GccConfig, clip: HighpassedClip | None = None) -> np.ndarray:
+    """(T, D) float16 GCC-PHAT frames of one observation (cached per drop during training). `clip`: the audio's
+    `HighpassedClip` when other features of the same drop share its filtered signals, or None."""
+    return gcc_features(observation.audio, config, clip).astype(np.float16)
 
 
-def waveform_input(observation: Observation, config: GccConfig) -> np.ndarray:
+def waveform_input(observation: Observation, config: GccConfig, clip: HighpassedClip | None = None) -> np.ndarray:
     """(S, 7) float16 onset-aligned `config.window_s` crop at 16 kHz, scaled to unit RMS over the crop."""
     from scipy import signal
 
     a = observation.audio
-    start = onset_sample(a, config)
+    start = onset_sample(a, config, clip)
     seg = a[:, start:start + config.window_samples].astype(np.float64)
     if seg.shape[1] < config.window_samples:
         seg = np.pad(seg, ((0, 0), (0, config.window_samples - seg.shape[1])))

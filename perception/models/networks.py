@@ -25,6 +25,7 @@ import torch
 
 from perception.audio_features import AudioFeatureConfig, audio_features
 from perception.gcc_features import GccConfig
+from perception.highpass import HighpassedClip
 from perception.models import inputs as mi
 from perception.models import nets
 from perception.models.base import EndPointModel, Prediction, register
@@ -62,10 +63,10 @@ class LocalisationInput:
     def n_inputs(self) -> int:
         return 2 * (len(self.names) if self.names is not None else self.N_FEATURES)
 
-    def impacts(self, observation: Observation) -> np.ndarray:
+    def impacts(self, observation: Observation, clip: HighpassedClip | None = None) -> np.ndarray:
         from perception.models import b6
 
-        return b6.impact_array(observation, self.config.localiser)
+        return b6.impact_array(observation, self.config.localiser, clip)
 
     def raw(self, impacts: np.ndarray, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
         from perception.models import b6
@@ -168,12 +169,13 @@ class NetworkModel(EndPointModel):
             return {"paper": AudioFeatureConfig.paper().to_dict(), "dtype": "float16", "version": 1}
         return {"gcc": self.gcc.to_dict(), "version": 1}
 
-    def audio_feature(self, observation: Observation) -> np.ndarray | None:
-        """One drop's audio input (see the module docstring)."""
+    def audio_feature(self, observation: Observation, clip: HighpassedClip | None = None) -> np.ndarray | None:
+        """One drop's audio input (see the module docstring). `clip`: the audio's `HighpassedClip` when the
+        localisation features of the drop share its filtered signals, or None."""
         if self.audio_kind == "gcc":
-            return mi.gcc_input(observation, self.gcc)
+            return mi.gcc_input(observation, self.gcc, clip)
         if self.audio_kind == "wave":
-            return mi.waveform_input(observation, self.gcc)
+            return mi.waveform_input(observation, self.gcc, clip)
         if self.audio_kind == "paper":
             return audio_features(observation.audio, AudioFeatureConfig.paper()).astype(np.float16)
         return None
@@ -263,9 +265,17 @@ class NetworkModel(EndPointModel):
             if not isinstance(o, Observation):
                 raise ObservationError(f"expected Observations, got {type(o).__name__}")
         observed = np.stack([o.observed_px for o in observations])
-        audio = np.stack([self.audio_feature(o) for o in observations]) if self.audio_kind else None
-        loc = self.localisation_raw(observations, observed, calibration)
-        out = self.forward_arrays(audio, observed, calibration, loc)
+        audio, impacts = [], []
+        for o in observations:
+            # One HighpassedClip per drop: its audio features and its localisation features filter the audio once
+            # (the audio features first: the localiser's windows inside the GCC crop reuse its causal filter).
+            clip = HighpassedClip(o.audio, o.sample_rate)
+            if self.audio_kind:
+                audio.append(self.audio_feature(o, clip))
+            if self.localisation is not None:
+                impacts.append(self.localisation.impacts(o, clip))
+        loc = self.localisation.raw(np.stack(impacts), observed, calibration) if impacts else None
+        out = self.forward_arrays(np.stack(audio) if audio else None, observed, calibration, loc)
         traj, end = self.decode(out, observed, calibration)
         return [Prediction(t, e) for t, e in zip(traj, end)]
 
