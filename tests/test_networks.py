@@ -86,6 +86,36 @@ def test_gcc_features_do_not_depend_on_the_recording_lead():
     np.testing.assert_allclose(fa[active, gcc_cols:], fb[active, gcc_cols:], atol=0.1)
 
 
+def test_one_drop_fast_paths_give_the_plain_forward_pass():
+    """The dilated convolution as two undilated ones, the traced one-drop ensemble and the steered response of the
+    ungated frames only: the same numbers as the plain computations."""
+    from types import SimpleNamespace
+
+    from perception.models import inputs as mi
+    from perception.models.layers import _dilated_conv
+    from perception.observation import mic_positions_from_config
+
+    torch.manual_seed(0)
+    model = MultimodalModel(ref_xy=(0.5, 0.0))
+    cfg = model.gcc
+    gcc = torch.randn(1, cfg.n_frames, cfg.n_features)
+    gcc[:, ::3, :len(PAIRS) * cfg.n_lags] = 0.0                       # gated frames
+    calibration = SimpleNamespace(mic_positions_m=mic_positions_from_config({"radius_m": 0.04}))
+    W = mi.srp_matrix(calibration.mic_positions_m, cfg, mi.SRP_AZIMUTHS_RAD)
+    srp = mi.srp_frames(gcc.numpy(), calibration, cfg)
+    np.testing.assert_array_equal(srp, gcc.numpy()[..., :W.shape[0]] @ W)
+    inputs = [torch.cat([gcc, torch.from_numpy(srp)], dim=-1), torch.randn(1, 65, 7),
+              torch.randn(1, model.localisation.n_inputs)]
+    with torch.no_grad():
+        conv = model.net.audio.conv3
+        for T in (93, 94, 10):
+            h = torch.randn(2, conv.in_channels, T)
+            torch.testing.assert_close(_dilated_conv(conv, h), conv(h), rtol=1e-6, atol=1e-6)
+        h = torch.randn(1, conv.in_channels, 93)
+        assert torch.equal(_dilated_conv(conv, h), conv(h))
+        assert torch.equal(model._traced(model.net, inputs)(*inputs), model.net(*inputs))
+
+
 def test_paper_network_has_the_authors_shapes_and_size():
     net = nets.PaperMultimodalNet().eval()
     assert nets.count_parameters(net) == 1_505_764

@@ -74,7 +74,12 @@ def srp_frames(gcc_frames: np.ndarray, calibration: Calibration, config: GccConf
         _SRP_CACHE.clear()
         _SRP_CACHE[key] = W
     n = W.shape[0]
-    return np.asarray(gcc_frames[..., :n], dtype=np.float32) @ W
+    g = np.asarray(gcc_frames[..., :n], dtype=np.float32)
+    # Frames below the GCC gate are all zero and so is their steered response: only the others are multiplied.
+    out = np.zeros(g.shape[:-1] + (W.shape[1],), dtype=np.float32)
+    rows = np.any(g != 0, axis=-1)
+    out[rows] = g[rows] @ W
+    return out
 
 
 _SRP_CACHE: dict = {}

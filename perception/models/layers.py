@@ -60,10 +60,24 @@ class GccAudioEncoder(nn.Module):
         h = self.drop(torch.relu(self.norm(torch.cat(parts, dim=-1)))).transpose(1, 2)  # (B, width, T)
         h = torch.relu(self.conv1(h))                              # (B, width, T')
         h = h + torch.relu(self.conv2(h))
-        h = h + torch.relu(self.conv3(h))
+        h = h + torch.relu(_dilated_conv(self.conv3, h))
         w = torch.softmax(self.attn(h), dim=2)                     # (B, heads, T')
         pooled = torch.einsum("bht,bct->bhc", w, h).flatten(1)     # (B, heads * width)
         return h.transpose(1, 2), pooled
+
+
+def _dilated_conv(conv: nn.Conv1d, x: torch.Tensor) -> torch.Tensor:
+    """`conv(x)` for a stride-1 Conv1d with dilation 2 and padding 2 * (kernel // 2), computed as the undilated kernel
+    over the even and over the odd samples (the same products and sums: on the CPU, torch's dilated convolution is a
+    slow per-channel loop, several times slower than two undilated ones)."""
+    k = conv.kernel_size[0]
+    if (conv.dilation[0] != 2 or conv.stride[0] != 1 or conv.groups != 1 or conv.padding_mode != "zeros"
+            or conv.padding[0] != 2 * (k // 2) or k % 2 == 0 or x.shape[-1] < 2 * k):
+        return conv(x)
+    out = x.new_empty(x.shape[:-2] + (conv.out_channels, x.shape[-1]))
+    for parity in (0, 1):
+        out[..., parity::2] = nn.functional.conv1d(x[..., parity::2], conv.weight, conv.bias, padding=k // 2)
+    return out
 
 
 class TrackEncoder(nn.Module):

@@ -18,7 +18,8 @@ audio-only models predict all 135. The end location is the last predicted point 
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+import warnings
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -146,6 +147,7 @@ class NetworkModel(EndPointModel):
         if state_dict is not None:
             self.net.load_state_dict(state_dict)
         self.net.eval()
+        self._trace_cache: dict = {}                    # see `_traced`
         # Further trained copies of the network whose outputs are averaged with `net`'s (an ensemble of seeds).
         self.extra_members: list[torch.nn.Module] = []
         for sd in extra_state_dicts or []:
@@ -253,10 +255,32 @@ class NetworkModel(EndPointModel):
         self.net.eval()
         with torch.no_grad():
             inputs = self.make_inputs(audio, observed_px, calibration, localisation)
-            out = self.net(*inputs).numpy().astype(np.float64)
-            for member in self.extra_members:
+            members = [self.net] + self.extra_members
+            if inputs and inputs[0].shape[0] == 1:         # one drop (the robot's case): the traced networks
+                members = [self._traced(m, inputs) for m in members]
+            out = members[0](*inputs).numpy().astype(np.float64)
+            for member in members[1:]:
                 out += member(*inputs).numpy().astype(np.float64)
-        return out / (1 + len(self.extra_members))
+        return out / len(members)
+
+    def _traced(self, member: torch.nn.Module, inputs: list) -> Callable:
+        """`member` recorded by `torch.jit.trace` for inputs of these shapes, kept: the same operations in the same
+        order (identical outputs), without the Python cost of calling the modules (about a third of a one-drop
+        forward pass; `torch.export` saves nothing). Not frozen: it reads the member's parameters, so it follows
+        their in-place training. Eval mode is recorded (dropout off): for inference only. Where tracing is not
+        available (TorchScript is deprecated in torch 2.x), the member itself."""
+        key = (member,) + tuple((tuple(t.shape), t.dtype) for t in inputs)
+        fn = self._trace_cache.get(key)
+        if fn is None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)   # shapes are part of the key
+                warnings.simplefilter("ignore", DeprecationWarning)
+                try:
+                    fn = torch.jit.trace(member.eval(), tuple(inputs), check_trace=False)
+                except Exception:                      # noqa: BLE001 - any tracing failure: run the member as is
+                    fn = member
+            self._trace_cache[key] = fn
+        return fn
 
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
         if not observations:
