@@ -265,7 +265,7 @@ def pair_delays(segment: np.ndarray, sample_rate: float, config: LocaliserConfig
 def _gcc_setup(length: int, sample_rate: float, band_lo: float, band_hi: float, upsample: int, max_lag_s: float
                ) -> tuple[np.ndarray, int, slice, int, np.ndarray]:
     """What `pair_delays_batch` needs for L-sample windows: (taper (L,), nfft, the band's rfft bins as a slice,
-    max_lag (upsampled samples), the inverse-DFT matrix (2 * band bins, 2 * max_lag + 1))."""
+    max_lag (upsampled samples), the inverse-DFT matrix (2 * band bins, 2 * max_lag + 1), rows interleaved re, im)."""
     nfft = 1 << int(np.ceil(np.log2(2 * length)))
     taper = np.hanning(length + 2)[1:-1] ** 0.5          # soft edges, little loss of the direct sound
     taper.flags.writeable = False
@@ -282,8 +282,9 @@ def _gcc_setup(length: int, sample_rate: float, band_lo: float, band_hi: float, 
     phase = 2.0 * np.pi * np.outer(k, lags) / n_up
     edge = (k == 0) | (2 * k == n_up)
     w = np.where(edge, 1.0, 2.0)[:, None] / n_up * (n_up / max(1, len(inside)) / 2.0)
-    sin = np.where(edge[:, None], 0.0, np.sin(phase))
-    idft = np.concatenate([w * np.cos(phase), -w * sin], axis=0)
+    idft = np.empty((2 * len(k), len(lags)))                 # rows (re, im) of each bin: a complex array's layout
+    idft[0::2] = w * np.cos(phase)
+    idft[1::2] = np.where(edge[:, None], 0.0, -w * np.sin(phase))
     idft.flags.writeable = False
     return taper, nfft, band, max_lag, idft
 
@@ -304,9 +305,14 @@ def pair_delays_batch(segments: np.ndarray, sample_rate: float, config: Localise
     taper, nfft, band, max_lag, idft = _gcc_setup(L, fs, float(cfg.band_hz[0]), float(cfg.band_hz[1]),
                                                   int(cfg.upsample), float(cfg.max_lag_s))
     X = np.fft.rfft(seg * taper, n=nfft, axis=-1)[..., band]          # (K, 7, band bins)
-    cross = X[:, _I_IDX] * np.conj(X[:, _J_IDX])                       # (K, 21, band bins)
+    conj = np.conj(X)
+    cross = np.empty((K, len(PAIRS), X.shape[-1]), dtype=X.dtype)      # (K, 21, band bins)
+    p = 0
+    for i in range(N_MICS - 1):                                        # the pairs (i, i+1..6), in `PAIRS` order
+        np.multiply(X[:, i:i + 1], conj[:, i + 1:], out=cross[:, p:p + N_MICS - 1 - i])
+        p += N_MICS - 1 - i
     cross /= np.maximum(np.abs(cross), 1e-30)                          # PHAT
-    lags = np.concatenate([cross.real, cross.imag], axis=-1) @ idft    # (K, 21, 2 max_lag + 1): lags -max_lag..
+    lags = cross.view(np.float64) @ idft                               # (K, 21, 2 max_lag + 1): lags -max_lag..
     k = np.argmax(lags, axis=-1)                                       # (K, 21)
     width = lags.shape[-1]
     peak = np.take_along_axis(lags, k[..., None], axis=-1)[..., 0]

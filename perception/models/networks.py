@@ -252,12 +252,13 @@ class NetworkModel(EndPointModel):
     # --- EndPointModel ------------------------------------------------------------------------------------------
     def forward_arrays(self, audio, observed_px: np.ndarray, calibration: Calibration,
                        localisation: np.ndarray | None = None) -> np.ndarray:
-        self.net.eval()
         with torch.no_grad():
             inputs = self.make_inputs(audio, observed_px, calibration, localisation)
             members = [self.net] + self.extra_members
             if inputs and inputs[0].shape[0] == 1:         # one drop (the robot's case): the traced networks
-                members = [self._traced(m, inputs) for m in members]
+                members = [self._traced(m, inputs) for m in members]   # (eval mode is part of the trace)
+            else:
+                self.net.eval()
             out = members[0](*inputs).numpy().astype(np.float64)
             for member in members[1:]:
                 out += member(*inputs).numpy().astype(np.float64)
