@@ -420,34 +420,47 @@ def plane_wave_bearing(delays_s: np.ndarray, mic_positions_m: np.ndarray, weight
     tau = np.asarray(delays_s, dtype=float).reshape(-1)
     if tau.shape != (len(PAIRS),):
         raise LocalisationError(f"delays_s must be ({len(PAIRS)},), got {np.shape(delays_s)}")
-    mics = check_mic_positions(mic_positions_m)
     w = np.ones(len(PAIRS)) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
-    return _plane_wave_fit(tau, w, mics[_I_IDX, :2] - mics[_J_IDX, :2])
+    az, speed, res = plane_wave_bearings(tau[None], mic_positions_m, w[None])
+    return float(az[0]), float(speed[0]), float(res[0])
 
 
 def plane_wave_bearings(delays_s: np.ndarray, mic_positions_m: np.ndarray, weights: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`plane_wave_bearing` of K impacts: delays_s, weights (K, 21) -> azimuth_rad, apparent_speed_mps,
-    residual_s (K,) each."""
+    """`plane_wave_bearing` of K impacts at once: delays_s, weights (K, 21) -> azimuth_rad, apparent_speed_mps,
+    residual_s (K,) each.
+
+    The two-parameter weighted least-squares problem is solved by its normal equations (the array's baselines make
+    them well conditioned: the same solution as an SVD least-squares solver within rounding); a rank-deficient
+    problem (too few usable pairs) gets the minimum-norm solution of `numpy.linalg.lstsq`, as before.
+    """
     mics = check_mic_positions(mic_positions_m)
-    D = mics[_I_IDX, :2] - mics[_J_IDX, :2]
+    D = mics[_I_IDX, :2] - mics[_J_IDX, :2]                                      # (21, 2) pair baselines
     tau = np.asarray(delays_s, dtype=float).reshape(-1, len(PAIRS))
-    w = np.asarray(weights, dtype=float).reshape(-1, len(PAIRS))
-    out = np.array([_plane_wave_fit(t, wk, D) for t, wk in zip(tau, w)], dtype=float).reshape(-1, 3)
-    return out[:, 0], out[:, 1], out[:, 2]
-
-
-def _plane_wave_fit(tau: np.ndarray, weights: np.ndarray, D: np.ndarray) -> tuple[float, float, float]:
-    """The fit of `plane_wave_bearing` for (21,) delays and raw weights over the (21, 2) pair baselines D."""
-    w = np.clip(weights, 0, None)
+    w = np.clip(np.asarray(weights, dtype=float).reshape(-1, len(PAIRS)), 0, None)
     ok = np.isfinite(tau) & np.isfinite(w)
     sw = np.sqrt(np.where(ok, w, 0.0)) + 1e-9 * ok
-    A = -D * sw[:, None]
-    b = np.where(ok, tau, 0.0) * sw
-    s, *_ = np.linalg.lstsq(A, b, rcond=None)
-    resid = float(np.sqrt(np.mean((tau[ok] + D[ok] @ s) ** 2))) if ok.any() else float("nan")
-    norm = float(np.hypot(*s))
-    return float(np.arctan2(s[1], s[0])), (1.0 / norm if norm > 0 else float("inf")), resid
+    A = -D[None] * sw[..., None]                                                 # (K, 21, 2)
+    b = np.where(ok, tau, 0.0) * sw                                              # (K, 21)
+    G = np.einsum("kpi,kpj->kij", A, A)                                          # (K, 2, 2) normal matrix
+    r = np.einsum("kpi,kp->ki", A, b)
+    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] * G[:, 1, 0]
+    trace = G[:, 0, 0] + G[:, 1, 1]
+    well = det > 1e-10 * trace ** 2                                              # condition number below ~1e10
+    safe = np.where(well, det, 1.0)
+    s = np.stack([G[:, 1, 1] * r[:, 0] - G[:, 0, 1] * r[:, 1],
+                  G[:, 0, 0] * r[:, 1] - G[:, 1, 0] * r[:, 0]], axis=1) / safe[:, None]
+    for k in np.flatnonzero(~well):
+        s[k] = np.linalg.lstsq(A[k], b[k], rcond=None)[0]
+    fit = np.einsum("pi,ki->kp", D, s)                                           # -(model delays)
+    n_ok = ok.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        resid = np.sqrt(np.where(ok, (tau + fit) ** 2, 0.0).sum(axis=1) / n_ok)
+    resid = np.where(n_ok > 0, resid, np.nan)
+    norm = np.hypot(s[:, 0], s[:, 1])
+    with np.errstate(divide="ignore"):
+        speed = np.where(norm > 0, 1.0 / np.where(norm > 0, norm, 1.0), np.inf)
+    return np.arctan2(s[:, 1], s[:, 0]), speed, resid
 
 
 def localise_impacts(audio: np.ndarray, sample_rate: int, config: LocaliserConfig | None = None,
