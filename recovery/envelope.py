@@ -10,7 +10,10 @@ A command (one joint target, or a whole sampled trajectory) passes only when eve
 - keeps the arm above the table (z = 0 in the world frame): every arm link frame at least `link_clearance_m` above
   it (the links' own radius) and the fingertips at least `table_margin_m` (`"table"`), by Pinocchio forward
   kinematics over the samples,
-- keeps those points inside the workspace box (`"workspace"`).
+- keeps those points inside the workspace box (`"workspace"`),
+- keeps the forearm, wrist and fingertip points out of the robot's own base column, when the robot file gives one
+  (`base_column`: a vertical cylinder about the base axis): below its top, link frames at least `link_clearance_m`
+  and fingertips at least `base_clearance_m` outside its radius (`"base"`).
 
 A failed check raises `EnvelopeViolation(kind=...)`, whose message names the sample, joint or point, the bad value and
 the valid range; nothing is sent to the arm (`ArmDriver.execute` checks before it calls the driver).
@@ -35,6 +38,7 @@ class EnvelopeConfig:
         table_margin_m: least height of the fingertips above the table top (m).
         link_clearance_m: least height of every arm link frame (on the joint axes) above the table top (m): the
             links' radius (about 0.045 m on the Gen3) plus a margin.
+        base_clearance_m: least horizontal distance of the fingertips from the robot's base column (m).
         velocity_tolerance: relative tolerance on the velocity limits (0.02 = 2 %).
         acceleration_tolerance: relative tolerance on the acceleration limits.
         position_tolerance_rad: absolute tolerance on the position limits (rad), for rounding only: the robot
@@ -45,6 +49,7 @@ class EnvelopeConfig:
     workspace_max_m: tuple[float, float, float] = (1.0, 1.0, 1.5)
     table_margin_m: float = 0.005
     link_clearance_m: float = 0.05
+    base_clearance_m: float = 0.02
     velocity_tolerance: float = 0.02
     acceleration_tolerance: float = 0.05
     position_tolerance_rad: float = 1e-6
@@ -55,8 +60,8 @@ class EnvelopeConfig:
                 or np.any(lo >= hi):
             raise ValueError(f"workspace box: min {self.workspace_min_m} must lie below max {self.workspace_max_m} "
                              "in x, y and z (3 finite numbers each, m)")
-        for name in ("table_margin_m", "link_clearance_m", "velocity_tolerance", "acceleration_tolerance",
-                     "position_tolerance_rad"):
+        for name in ("table_margin_m", "link_clearance_m", "base_clearance_m", "velocity_tolerance",
+                     "acceleration_tolerance", "position_tolerance_rad"):
             value = getattr(self, name)
             if not (np.isfinite(value) and 0.0 <= value < 1.0):
                 raise ValueError(f"{name}: {value!r} is out of range; valid values lie in [0, 1)")
@@ -100,6 +105,13 @@ class SafetyEnvelope:
         self.point_names = tuple(link_frames)
         n_links = len(robot.arm_joint_names) + 1
         self._min_z = np.array([self.config.link_clearance_m] * n_links + [self.config.table_margin_m] * 4)
+        # The base column: from the elbow on (the shoulder and upper arm start inside it), and the fingertips.
+        self._column_min_r = None
+        if robot.base_column_radius_m is not None:
+            r = robot.base_column_radius_m
+            self._column_min_r = np.array([np.nan] * 3 + [r + self.config.link_clearance_m] * (n_links - 3)
+                                          + [r + self.config.base_clearance_m] * 4)
+            self._column_top_m = robot.base_column_height_m
 
     # --- checks -------------------------------------------------------------------------------------------------
     def check_target(self, q: np.ndarray) -> None:
@@ -207,6 +219,17 @@ class SafetyEnvelope:
             raise EnvelopeViolation(
                 "table", f"{what}: {self.point_names[p]} comes down to z = {pts[k, p, 2]:.4f} m{when} (sample {k}); "
                          f"it must stay at least {self._min_z[p]:.3f} m above the table top (z = 0)")
+        if self._column_min_r is not None:
+            r = np.hypot(pts[..., 0], pts[..., 1])
+            low = pts[..., 2] < self._column_top_m + self._column_min_r - self.robot.base_column_radius_m
+            short = np.where(low & ~np.isnan(self._column_min_r), self._column_min_r - r, -np.inf)
+            if np.any(short > 0.0):
+                k, p = np.unravel_index(int(np.argmax(short)), short.shape)
+                when = f" at t = {times_s[k]:.4f} s" if times_s is not None else ""
+                raise EnvelopeViolation(
+                    "base", f"{what}: {self.point_names[p]} comes within {r[k, p]:.4f} m of the base axis{when} "
+                            f"(sample {k}), at z = {pts[k, p, 2]:.4f} m; below {self._column_top_m:.3f} m it must "
+                            f"stay at least {self._column_min_r[p]:.3f} m from it (the base column)")
         lo, hi = np.asarray(self.config.workspace_min_m), np.asarray(self.config.workspace_max_m)
         out = np.maximum(lo - pts, pts - hi)
         if np.any(out > 0.0):

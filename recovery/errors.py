@@ -35,7 +35,7 @@ class EnvelopeViolation(RecoveryError):
         self.kind = kind
 
 
-ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table")
+ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table", "base")
 
 
 class IKFailed(RecoveryError):

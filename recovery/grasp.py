@@ -88,17 +88,18 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
     q_now = ctx.driver.joint_state().positions_rad
     last = None
     tilts = cfg.tilts_rad()
-    for tilt in tilts:
+    for k, tilt in enumerate(tilts):
         z = grasp_height_m(ctx.driver.robot, ctx.rest_height_m, cfg.grasp_clearance_m, tilt)
         order = yaws if tilt == 0.0 else sorted(yaws, key=lambda y: -_across(y, xy))
         for yaw in order:
+            diagnose = k == len(tilts) - 1 and yaw == order[-1]      # only the last failure's reason is reported
             try:
                 q_pre = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.approach_height_m]), yaw,
-                                                   current_q=q_now, tilt_rad=tilt)
+                                                   current_q=q_now, tilt_rad=tilt, diagnose=diagnose)
                 q_grasp = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z]), yaw, current_q=q_pre,
-                                                     tilt_rad=tilt)
+                                                     tilt_rad=tilt, diagnose=diagnose)
                 q_lift = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.lift_height_m]), yaw,
-                                                    current_q=q_grasp, tilt_rad=tilt)
+                                                    current_q=q_grasp, tilt_rad=tilt, diagnose=diagnose)
                 return yaw, float(tilt), z, q_pre, q_grasp, q_lift
             except IKFailed as exc:
                 last = exc

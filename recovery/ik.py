@@ -98,7 +98,7 @@ def _tasks(reference: float, given: float | None, symmetric: bool) -> list[tuple
 
 def _solve(robot: RobotDescription, frame: str, rotation: Callable[[float], np.ndarray], p_target: np.ndarray,
            tasks: list[tuple[float, bool]], current_q: np.ndarray | None, envelope: SafetyEnvelope,
-           what: str) -> PoseSolution:
+           what: str, diagnose: bool = True) -> PoseSolution:
     kin = arm_kinematics(robot)
     # The wrist centre lies on a circle about the frame's z axis (a point of it when the yaw is fixed): its
     # nearest possible distance from the shoulder must be within the arm's reach.
@@ -130,6 +130,9 @@ def _solve(robot: RobotDescription, frame: str, rotation: Callable[[float], np.n
     if keep_out is not None:
         raise IKFailed("keep_out", f"{what}: every configuration found for {frame} at {p_target.round(4).tolist()} m "
                                    f"leaves the safety envelope ({keep_out})")
+    if not diagnose:
+        raise IKFailed("did_not_converge", f"{what}: no configuration of {frame} at {p_target.round(4).tolist()} m "
+                                           f"from {len(seeds)} seeds (not diagnosed further)")
     # Why: can the pose be reached at all when the joint limits are ignored?
     yaw, free_yaw = tasks[-1]
     free, best = kin.solve(frame, rotation(yaw), p_target, seeds, max_iters=MAX_ITERS, respect_limits=False,
@@ -157,7 +160,7 @@ def _current(robot: RobotDescription, current_q) -> np.ndarray | None:
 
 def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_rad: float | None = None,
                     current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None,
-                    tilt_rad: float = 0.0) -> PoseSolution:
+                    tilt_rad: float = 0.0, diagnose: bool = True) -> PoseSolution:
     """Joints that put the wrist camera `height_m` from the table point `target_xy_m` along its optical axis, looking
     at it: straight down from that height when `tilt_rad` is 0.
 
@@ -176,6 +179,8 @@ def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_r
         envelope: checks each answer (default `SafetyEnvelope(robot)`).
         tilt_rad: lean of the optical axis from the vertical (rad, > 0 away from the base, < 0 towards it,
             |tilt| < pi/2).
+        diagnose: on failure, find out why (a second search ignoring the joint limits); False raises
+            "did_not_converge" at once (for a caller that will try another pose anyway).
 
     Returns:
         The solution; `T_world_frame` is the achieved T_world_cam.
@@ -204,12 +209,12 @@ def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_r
     axis = rotation(0.0)[:, 2]
     p_cam = np.array([xy[0], xy[1], 0.0]) - h * axis
     return _solve(robot, robot.camera_frame, rotation, p_cam, tasks, q0, envelope or SafetyEnvelope(robot),
-                  "view pose" if tilt == 0.0 else f"view pose tilted {np.degrees(tilt):.0f} deg")
+                  "view pose" if tilt == 0.0 else f"view pose tilted {np.degrees(tilt):.0f} deg", diagnose)
 
 
 def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None = None,
                      current_q: np.ndarray | None = None, envelope: SafetyEnvelope | None = None,
-                     tilt_rad: float = 0.0) -> PoseSolution:
+                     tilt_rad: float = 0.0, diagnose: bool = True) -> PoseSolution:
     """Joints that put the grasp frame at `grasp_xyz_m` for a grasp from above: top-down when `tilt_rad` is 0.
 
     The grasp frame's x (the closing axis) points along (cos yaw, sin yaw, 0) and its z (approach) along world -z,
@@ -227,6 +232,7 @@ def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None
         envelope: checks each answer (default `SafetyEnvelope(robot)`).
         tilt_rad: lean of the approach axis from the vertical (rad, > 0 away from the base, < 0 towards it,
             |tilt| < pi/2).
+        diagnose: as for `solve_view_pose`.
 
     Raises:
         IKFailed: reason "out_of_reach", "joint_limits", "keep_out", "did_not_converge" or "invalid_target".
@@ -252,7 +258,7 @@ def solve_grasp_pose(robot: RobotDescription, grasp_xyz_m, yaw_rad: float | None
         return tilt_towards(R, side[:2], tilt)
 
     return _solve(robot, robot.grasp_frame, rotation, p, tasks, q0, envelope or SafetyEnvelope(robot),
-                  "grasp pose" if tilt == 0.0 else f"grasp pose tilted {np.degrees(tilt):.0f} deg")
+                  "grasp pose" if tilt == 0.0 else f"grasp pose tilted {np.degrees(tilt):.0f} deg", diagnose)
 
 
 def _tilt(tilt_rad) -> float:

@@ -36,7 +36,7 @@ class Kinematics:
         self._kin = arm_kinematics(robot)
 
     def solve_view(self, xy_m, height_m: float, yaw_rad: float | None = None, current_q=None,
-                   tilt_rad: float = 0.0) -> np.ndarray:
+                   tilt_rad: float = 0.0, diagnose: bool = True) -> np.ndarray:
         """(7,) joints that put the wrist camera `height_m` from the table point `xy_m` along its optical axis,
         looking at it, the axis leaned `tilt_rad` away from the base (0: straight down from `height_m`).
 
@@ -46,7 +46,8 @@ class Kinematics:
         from recovery.ik import solve_view_pose
 
         return _q_of(solve_view_pose(self.robot, np.asarray(xy_m, dtype=float), float(height_m), yaw_rad=yaw_rad,
-                                     current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad))
+                                     current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad,
+                                     diagnose=diagnose))
 
     def solve_view_tilts(self, xy_m, height_m: float, tilts_rad, current_q=None) -> tuple[np.ndarray, float]:
         """The view of `solve_view` at the first of `tilts_rad` (rad, least first) that has one: (q (7,), tilt).
@@ -57,9 +58,10 @@ class Kinematics:
         from recovery.errors import IKFailed
 
         last = None
-        for tilt in tilts_rad:
+        for k, tilt in enumerate(tilts_rad):
             try:
-                return self.solve_view(xy_m, height_m, current_q=current_q, tilt_rad=tilt), float(tilt)
+                return self.solve_view(xy_m, height_m, current_q=current_q, tilt_rad=tilt,
+                                       diagnose=k == len(tilts_rad) - 1), float(tilt)
             except IKFailed as exc:
                 last = exc
         if last is None:
@@ -67,7 +69,8 @@ class Kinematics:
         raise IKFailed(last.reason, f"no view pose at tilts {[round(float(np.degrees(t))) for t in tilts_rad]} deg; "
                                     f"the last: {last}")
 
-    def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None, tilt_rad: float = 0.0) -> np.ndarray:
+    def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None, tilt_rad: float = 0.0,
+                    diagnose: bool = True) -> np.ndarray:
         """(7,) joints that put the grasp frame at `xyz_m`, fingers closing along yaw, approaching straight down or
         leaned `tilt_rad` about the closing axis away from the base.
 
@@ -77,7 +80,8 @@ class Kinematics:
         from recovery.ik import solve_grasp_pose
 
         return _q_of(solve_grasp_pose(self.robot, np.asarray(xyz_m, dtype=float), yaw_rad=yaw_rad,
-                                      current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad))
+                                      current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad,
+                                      diagnose=diagnose))
 
     def frame_xy_m(self, q, frame: str) -> np.ndarray:
         """(2,) world xy of a frame at joints `q` (m)."""

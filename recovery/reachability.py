@@ -136,12 +136,14 @@ def _grasp_tilt(kinematics, p: np.ndarray, tilts, rest_height_m: float, config, 
         IKFailed: none has both poses (the most tilted one's failure).
     """
     last = None
-    for tilt in tilts:
+    for k, tilt in enumerate(tilts):
         z = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m, tilt)
+        diagnose = k == len(tilts) - 1
         try:
             q_pre = kinematics.solve_grasp(np.array([p[0], p[1], z + config.approach_height_m]), None,
-                                           current_q=current_q, tilt_rad=tilt)
-            kinematics.solve_grasp(np.array([p[0], p[1], z]), None, current_q=q_pre, tilt_rad=tilt)
+                                           current_q=current_q, tilt_rad=tilt, diagnose=diagnose)
+            kinematics.solve_grasp(np.array([p[0], p[1], z]), None, current_q=q_pre, tilt_rad=tilt,
+                                   diagnose=diagnose)
             return float(tilt)
         except IKFailed as exc:
             last = exc

@@ -58,6 +58,9 @@ class RobotDescription:
     """Robot facts (SI units; arrays are (7,) in `arm_joint_names` order, read-only).
 
     Position limits already include the safety margin; continuous joints have -inf / +inf limits and `continuous` True.
+    `base_column_radius_m` / `base_column_height_m`: the robot's own base and shoulder as a vertical cylinder about the
+    base axis, from the table top up (m), which the gripper and forearm must keep clear of; None when the robot file
+    does not give one (the envelope then has no base-column check).
     """
 
     name: str
@@ -92,6 +95,8 @@ class RobotDescription:
     camera_cy: float
     camera_fps: float
     added_frames: tuple[AddedFrame, ...] = ()
+    base_column_radius_m: float | None = None
+    base_column_height_m: float | None = None
 
     def within_limits(self, q: np.ndarray, tol_rad: float = 0.0) -> bool:
         """True when the (7,) configuration lies inside the (margin-reduced) position limits, up to `tol_rad`."""
@@ -230,7 +235,7 @@ def _added_frames(value: Any) -> tuple[AddedFrame, ...]:
 _TOP_KEYS = ("urdf", "arm_joints", "finger_joints", "joint_limits_rad", "limit_margin_rad", "velocity_limits_rad_s",
              "acceleration_limits_rad_s2", "jerk_limits_rad_s3", "cartesian_limits", "home_q_rad", "drop_seed_q_rad",
              "frames", "gripper", "camera")
-_OPTIONAL_TOP_KEYS = ("added_frames",)
+_OPTIONAL_TOP_KEYS = ("added_frames", "base_column")
 
 
 def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescription:
@@ -251,6 +256,11 @@ def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescriptio
 
     urdf_path = _resolve_urdf(top["urdf"])
     added = _added_frames(top.get("added_frames", {}))
+    column_radius = column_height = None
+    if "base_column" in top:
+        column = _section(top["base_column"], ("radius_m", "height_m"), "base_column")
+        column_radius = _number(column["radius_m"], "base_column.radius_m", positive=True)
+        column_height = _number(column["height_m"], "base_column.height_m", positive=True)
 
     limits = _section(top["joint_limits_rad"], ("lower", "upper"), "joint_limits_rad")
     lower = _numbers(limits["lower"], "joint_limits_rad.lower", allow_null=True)
@@ -312,6 +322,8 @@ def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescriptio
         camera_cy=_number(cam["cy"], "camera.cy"),
         camera_fps=_number(cam["fps"], "camera.fps", positive=True),
         added_frames=added,
+        base_column_radius_m=column_radius,
+        base_column_height_m=column_height,
     )
     for key in ("velocity_limits_rad_s", "acceleration_limits_rad_s2", "jerk_limits_rad_s3"):
         if np.any(getattr(desc, key) <= 0):

@@ -56,3 +56,10 @@ camera:                         # Gen3 vision module colour stream, Kinova's def
   cx: 319.5                     # image centre (pixel-centre convention, as in sim.cameras)
   cy: 239.5
   fps: 30
+
+# The base (base_link: cylinder r 0.050 m, 0.150 m high) and the shoulder actuator above it (shoulder_link: r 0.045 m
+# up to the second joint at 0.2848 m), as one vertical cylinder about the base axis that the recovery's gripper and
+# forearm must keep clear of (recovery.envelope). Read from our URDF's collision primitives.
+base_column:
+  radius_m: 0.050
+  height_m: 0.285

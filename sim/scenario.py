@@ -154,8 +154,9 @@ class RecoveryConfig:
             image centre (px).
         servo_max_iterations: re-centring moves before giving up (ObjectNotFound when it was lost, else grasp from
             the last estimate).
-        base_keepout_radius_m: no target closer than this to the base's vertical axis (the arm would fold onto its
-            own base, the camera hits the shoulder).
+        base_keepout_radius_m: no target closer than this to the base's vertical axis (m): the object would lie
+            against the base (the Gen3's base column is 0.05 m in radius; the envelope also keeps the gripper clear
+            of it, robot file `base_column`). Nearer than about 0.22 m the Gen3 grasps leaning towards its base.
         table_edge_margin_m: a target closer than this to the table's edge counts as off the table (the object
             may hang over the edge, and the open fingers, 85 mm apart on the Gen3, would reach past it).
         reach_margin_m: a target counts as within reach only when the view and grasp poses are also solvable
@@ -170,7 +171,7 @@ class RecoveryConfig:
             straight down, or grasp top-down, is tried again leaning away from the base by tilt_step_deg, then
             towards it, then by 2 tilt_step_deg each way, ... up to this lean. Leaning away keeps the wrist nearer
             the shoulder, so the arm reaches farther (about 0.70 m top-down on the Gen3, 0.9 m at 45-60 deg);
-            leaning towards the base keeps it farther out, so the arm reaches spots near its base (down to 0.12 m on
+            leaning towards the base keeps it farther out, so the arm reaches spots near its base (down to 0.10 m on
             the Gen3, against 0.22 m top-down). 0 = straight down only.
         tilt_step_deg: the step between the leans tried (deg).
     """
@@ -181,7 +182,7 @@ class RecoveryConfig:
     search_ring_points: int = bounded(6, 0, 16)
     servo_tolerance_px: float = bounded(4.0, 0.5, 50.0)
     servo_max_iterations: int = bounded(4, 1, 20)
-    base_keepout_radius_m: float = bounded(0.15, 0.0, 0.6)
+    base_keepout_radius_m: float = bounded(0.10, 0.0, 0.6)
     table_edge_margin_m: float = bounded(0.03, 0.0, 0.2)
     reach_margin_m: float = bounded(0.02, 0.0, 0.2)
     approach_height_m: float = bounded(0.10, 0.02, 0.40)

@@ -169,6 +169,30 @@ def test_table_violation_by_forward_kinematics(driver):
     assert len(driver.sent) == 1
 
 
+def test_base_column_violation(driver):
+    """Fingertips inside the Gen3's base column (r 0.05 m + 0.02 m clearance, below 0.285 m) are refused; the same
+    grasp farther out passes, and a robot file without a base column has no such check."""
+    import dataclasses
+
+    from recovery.ik import solve_grasp_pose
+
+    no_column = dataclasses.replace(GEN3, base_column_radius_m=None, base_column_height_m=None)
+
+    def leaning_grasp(x, yaw=np.pi / 2, tilt_deg=45.0):   # leaning towards the base, solved without the column
+        return solve_grasp_pose(no_column, [x, 0.0, 0.03], yaw_rad=yaw, tilt_rad=-np.radians(tilt_deg),
+                                current_q=GEN3.drop_seed_q, envelope=SafetyEnvelope(no_column)).q
+
+    q_in = leaning_grasp(0.065)
+    tips = SafetyEnvelope(GEN3).points_along(q_in[None])[0, -4:]
+    assert np.hypot(tips[:, 0], tips[:, 1]).min() < 0.07
+    msg = _raises(driver, _still(q_in), "base")
+    assert "fingertip" in msg and "0.070" in msg
+    # Closing along the radius, leaning 60 deg: one finger would reach past the base axis, into the base itself.
+    _raises(driver, _still(leaning_grasp(0.07, yaw=0.0, tilt_deg=60.0)), "base")
+    driver.execute(_still(leaning_grasp(0.12)))
+    SafetyEnvelope(no_column).check_target(q_in)
+
+
 def test_workspace_violation(driver):
     env = SafetyEnvelope(GEN3, EnvelopeConfig(workspace_max_m=(0.55, 1.0, 1.5)))
     boxed = RecordingDriver(GEN3, env)

@@ -60,8 +60,8 @@ TOP_DOWN = RecoveryConfig(max_tilt_deg=0.0)
 
 @pytest.mark.parametrize("xy, reason, config", [
     ([0.45, 0.49], OFF_TABLE, RecoveryConfig()), ([1.30, 0.0], OFF_TABLE, RecoveryConfig()),
-    ([np.nan, 0.0], OFF_TABLE, RecoveryConfig()), ([0.10, 0.05], BASE_KEEPOUT, RecoveryConfig()),
-    ([0.0, -0.13], BASE_KEEPOUT, RecoveryConfig()), ([0.76, 0.0], OUT_OF_REACH, TOP_DOWN),
+    ([np.nan, 0.0], OFF_TABLE, RecoveryConfig()), ([0.06, 0.05], BASE_KEEPOUT, RecoveryConfig()),
+    ([0.0, -0.09], BASE_KEEPOUT, RecoveryConfig()), ([0.76, 0.0], OUT_OF_REACH, TOP_DOWN),
     ([0.0, 0.80], OUT_OF_REACH, TOP_DOWN), ([1.0, 0.0], OUT_OF_REACH, RecoveryConfig()),
     ([0.3, -0.95], OUT_OF_REACH, RecoveryConfig())])
 def test_spots_that_fail_and_why(gen3_kin, xy, reason, config):
