@@ -36,7 +36,8 @@ def summarize_errors(err_cm: np.ndarray) -> dict:
             else 0.0, "tde_cm_median": float(np.median(err_cm)), "n": int(len(err_cm))}
 
 
-def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = True, log=print) -> dict:
+def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = True, log=print,
+                   train_only: tuple[str, ...] = ()) -> dict:
     """Per-drop end points before and after fine-tuning, each from the fold that held the drop out.
 
     Returns:
@@ -50,7 +51,7 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
         train_idx = np.setdiff1d(np.arange(n), test_idx)
         held = data.subset(test_idx)
         before[test_idx] = _ends(base, held)
-        model = fine_tune(base, data.subset(train_idx), recipe)
+        model = fine_tune(base, data.subset(train_idx), recipe, train_only)
         after[test_idx] = _ends(model, held)
         e0 = 100 * np.linalg.norm(before[test_idx] - held.end_xy_m, axis=1).mean()
         e1 = 100 * np.linalg.norm(after[test_idx] - held.end_xy_m, axis=1).mean()
@@ -59,14 +60,29 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
     return {"before_end_xy_m": before, "after_end_xy_m": after, "folds": [p.tolist() for p in parts]}
 
 
-def fine_tune(base, data, recipe):
-    """A copy of `base` fine-tuned on `data` (every member of an ensemble, each from its own weights)."""
+def trainable_parts(model) -> list[str]:
+    """Names of the network's top-level parts (e.g. audio, track, localisation, fusion, decoder for multimodal)."""
+    return [name for name, child in model.net.named_children() if any(True for _ in child.parameters())]
+
+
+def fine_tune(base, data, recipe, train_only: tuple[str, ...] = ()):
+    """A copy of `base` fine-tuned on `data` (every member of an ensemble, each from its own weights).
+
+    Args:
+        train_only: the network's top-level parts to train (`trainable_parts`); the others keep their weights.
+            Empty: every part is trained.
+    """
     from perception.models.networks import NetworkModel
     from perception.training import fit
 
     members = base.members()
     for m in members:
+        if train_only:
+            for name, param in m.net.named_parameters():
+                param.requires_grad_(name.split(".")[0] in train_only)
         fit(m, data, None, recipe, progress=False, log=lambda *_: None)
+        for param in m.net.parameters():
+            param.requires_grad_(True)
     return members[0] if len(members) == 1 else NetworkModel.ensemble(members)
 
 
@@ -84,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=3)
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-only", default="", metavar="PARTS",
+                   help="comma-separated parts of the network to fine-tune, the others frozen (multimodal: audio, "
+                        "track, localisation, fusion, decoder; default: all)")
     p.add_argument("--report", type=Path, default=None, help="write the results as JSON")
     p.add_argument("--out", type=Path, default=None, help="also write the model fine-tuned on all drops")
     p.add_argument("--no-progress", action="store_true")
@@ -119,16 +138,25 @@ def main(argv: list[str] | None = None) -> int:
         ds = ObservationDataset(args.data, None)
         if len(ds) < args.folds:
             return _error(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
+        train_only = tuple(part for part in args.train_only.split(",") if part)
+        parts = trainable_parts(base)
+        unknown = [part for part in train_only if part not in parts]
+        if unknown:
+            return _error(f"--train-only: {unknown[0]!r} is not a part of the {base.name} network; its parts are "
+                          f"{', '.join(parts)}")
         data = TrainData.load(ds, base, progress=not args.no_progress)
         recipe = Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(),
                         weight_decay=0.0, grad_clip=0.0, seed=args.seed)
         print(f"{base.describe()} from {args.checkpoint}: {len(ds)} drops of {args.data}, {args.folds}-fold "
-              f"cross-validation, lr {args.lr:g}, {args.epochs} epochs, batch {args.batch_size}")
-        cv = cross_validate(base, data, args.folds, recipe, args.seed, progress=not args.no_progress)
+              f"cross-validation, lr {args.lr:g}, {args.epochs} epochs, batch {args.batch_size}, training "
+              f"{', '.join(train_only) if train_only else 'every part'}")
+        cv = cross_validate(base, data, args.folds, recipe, args.seed, progress=not args.no_progress,
+                            train_only=train_only)
         err0 = 100 * np.linalg.norm(cv["before_end_xy_m"] - data.end_xy_m, axis=1)
         err1 = 100 * np.linalg.norm(cv["after_end_xy_m"] - data.end_xy_m, axis=1)
         report = {"dataset": str(args.data), "checkpoint": str(args.checkpoint), "model": base.name,
-                  "folds": args.folds, "recipe": recipe.to_dict(), "zero_shot": summarize_errors(err0),
+                  "folds": args.folds, "recipe": recipe.to_dict(), "train_only": list(train_only),
+                  "zero_shot": summarize_errors(err0),
                   "fine_tuned": summarize_errors(err1),
                   "p_value_paired": float(stats.ttest_rel(err0, err1).pvalue) if len(err0) > 1 else None}
         height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
@@ -145,9 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            model = fine_tune(base, data, recipe)
+            model = fine_tune(base, data, recipe, train_only)
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
-                                                  fine_tune_recipe=recipe.to_dict()))
+                                                  fine_tune_recipe=recipe.to_dict(), fine_tuned_parts=list(train_only)))
             print(f"wrote {args.out}")
     except (CheckpointError, DatasetError, PerceptionError) as exc:
         return _error(str(exc))

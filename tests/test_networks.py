@@ -328,3 +328,17 @@ def test_an_ensemble_averages_its_members(tiny_dataset, tmp_path):
     b1 = save_checkpoint(tmp_path / "b1.pt", B1())
     r = _run("perception.ensemble", str(paths[0]), str(b1), "--out", str(tmp_path / "bad.pt"))
     assert r.returncode == 2 and "only networks can be averaged" in r.stderr
+
+
+def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset):
+    from perception.finetune import fine_tune, trainable_parts
+
+    base = _one_epoch_multimodal(tiny_dataset)
+    assert {"audio", "track", "fusion", "decoder"} <= set(trainable_parts(base))
+    data = TrainData.load(ObservationDataset(tiny_dataset, "train"), base, False)
+    tuned = fine_tune(base, data, Recipe(epochs=1, batch_size=4, lr=1e-3, milestones=(), weight_decay=0.0,
+                                         grad_clip=0.0), train_only=("decoder",))
+    before, after = base.net.state_dict(), tuned.net.state_dict()
+    moved = {name.split(".")[0] for name in before if not torch.equal(before[name], after[name])}
+    assert moved == {"decoder"}
+    assert all(p.requires_grad for p in tuned.net.parameters())       # nothing left frozen for later training
