@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from robots.description import AddedFrame, RobotDescription
-from sim.bullet import pb
+from sim.bullet import client_id, pb
 
 DEFAULT_FINGER_FORCE_N = 50.0
 """Finger motor force cap (N per finger): a few tens of newtons, inside the 2F-85's 20-235 N grip force range."""
@@ -113,7 +113,7 @@ class SimulatedArm:
         self.check_finger_force(self.finger_force_n)
         self._finger_target_m = float(robot.finger_open_m)
         self._q_target = np.zeros(7)
-        self._cid = client._client          # the raw client id for the per-step calls (see the module docstring)
+        self._cid = client_id(client)       # for the per-step calls (see the module docstring)
         self._forces = self.effort_limits.tolist()
         self._kp = [MOTOR_POSITION_GAIN] * len(self.arm_joints)
         self._kd = [MOTOR_VELOCITY_GAIN] * len(self.arm_joints)

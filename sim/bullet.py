@@ -42,6 +42,12 @@ with _quiet_file_descriptors():
     from pybullet_utils import bullet_client  # noqa: E402
 
 
+def client_id(client: "bullet_client.BulletClient") -> int:
+    """The raw physics-client id behind a BulletClient, for calls straight to `pybullet` on per-step paths (the
+    wrapper builds a new partial function on every attribute access)."""
+    return client._client
+
+
 def connect(gui: bool = False) -> "bullet_client.BulletClient":
     """A new PyBullet client: headless DIRECT by default, the GUI on request (needs a display)."""
     if gui:

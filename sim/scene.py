@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.bullet import pb
+from sim.bullet import client_id, pb
 from sim.markers import add_charuco_boards
 from sim.objects import ObjectGeometry, create_body, object_geometry
 from sim.scenario import Scenario
@@ -62,7 +62,7 @@ class Scene:
         ob = sc.object
         self.geometry: ObjectGeometry = object_geometry(ob.shape, ob.size_m, ob.density_kg_m3)
         self.object_id: int | None = None
-        self._cid = c._client   # raw client id: `object_state` is read twice per physics step
+        self._cid = client_id(c)   # `object_state` is read twice per physics step
 
     def add_boards_and_object(self) -> None:
         """Add the calibration boards and the object (after the arm, so body ids are floor, table, arm, boards,
@@ -86,14 +86,6 @@ class Scene:
                                                     list(map(float, quaternion_xyzw)))
         self.client.resetBaseVelocity(self.object_id, list(map(float, linear_velocity_mps)),
                                       list(map(float, angular_velocity_rad_s)))
-
-    def surface_of(self, body: int) -> str | None:
-        """'table' or 'floor' for those bodies, None otherwise."""
-        if body == self.table_id:
-            return "table"
-        if body == self.floor_id:
-            return "floor"
-        return None
 
     def on_table(self, position_m: np.ndarray) -> bool:
         """Whether a point lies on the table: within its outline and above its underside."""

@@ -31,7 +31,7 @@ import numpy as np
 from robots.description import RobotDescription, load_robot_description
 from sim.arm import SimulatedArm
 from sim.arm_pose import solve_look_down_pose
-from sim.bullet import connect, pb
+from sim.bullet import client_id, connect, pb
 from sim.cameras import PinholeCamera
 from sim.contacts import ContactLog
 from sim.scenario import Scenario
@@ -195,7 +195,7 @@ class DropWorld:
         self.scene.add_boards_and_object()
         self.sensors = Sensors(self.scenario, self.robot, self.arm, self.scene)
         self._initial_state = c.saveState()
-        self._cid = c._client   # raw client id: `step` runs at 1 kHz, past the BulletClient wrapper
+        self._cid = client_id(c)   # `step` runs at 1 kHz: straight to pybullet, past the BulletClient wrapper
         self._surfaces = {self.arm.body_id: "robot", self.scene.table_id: "table", self.scene.floor_id: "floor"}
 
     @property
@@ -370,9 +370,7 @@ class DropWorld:
         pb.stepSimulation(physicsClientId=cid)
         self.steps += 1
         self.time_s = self.steps * ph.time_step_s  # counted, not summed: no drift over long runs
-        pos, quat = pb.getBasePositionAndOrientation(obj, physicsClientId=cid)
-        lin, ang = pb.getBaseVelocity(obj, physicsClientId=cid)
-        after = ObjectState(np.array(pos), np.array(quat), np.array(lin), np.array(ang))
+        after = self.scene.object_state()
         by_surface: dict[str, list] = {}
         surfaces = self._surfaces
         for cp in pb.getContactPoints(bodyA=obj, physicsClientId=cid):
@@ -381,7 +379,8 @@ class DropWorld:
                 continue
             by_surface.setdefault(surface, []).append(cp)
         for surface, points in by_surface.items():
-            self._contacts.add(self.time_s, surface, surface not in self._touching, points, before, (pos, lin, ang))
+            self._contacts.add(self.time_s, surface, surface not in self._touching, points, before,
+                               (after.position_m, after.linear_velocity_mps, after.angular_velocity_rad_s))
         if "robot" in by_surface:
             self.hit_robot = True
         self._touching = set(by_surface)

@@ -3,6 +3,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
+from sim.bullet import client_id
 from sim.scenario import load_scenario
 from sim.world import DropWorld
 
@@ -56,7 +57,7 @@ def test_the_batched_command_keeps_the_caps_the_last_per_joint_command_set(cube)
                     pb.setJointMotorControl2(arm.body_id, j, pb.POSITION_CONTROL, targetPosition=float(q[k]),
                                              force=float(arm.effort_limits[k]),
                                              maxVelocity=float(10 * arm.velocity_limits[k]),
-                                             physicsClientId=world.client._client)
+                                             physicsClientId=client_id(world.client))
                 loose[0] = True
             arm.command_positions(q, v)
 
