@@ -94,12 +94,8 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
         for yaw in order:
             diagnose = k == len(tilts) - 1 and yaw == order[-1]      # only the last failure's reason is reported
             try:
-                q_pre = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.approach_height_m]), yaw,
-                                                   current_q=q_now, tilt_rad=tilt, diagnose=diagnose)
-                q_grasp = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z]), yaw, current_q=q_pre,
-                                                     tilt_rad=tilt, diagnose=diagnose)
-                q_lift = ctx.kinematics.solve_grasp(np.array([xy[0], xy[1], z + cfg.lift_height_m]), yaw,
-                                                    current_q=q_grasp, tilt_rad=tilt, diagnose=diagnose)
+                q_pre, q_grasp, q_lift = ctx.kinematics.solve_grasp_chain(
+                    xy, (z + cfg.approach_height_m, z, z + cfg.lift_height_m), yaw, tilt, q_now, diagnose)
                 return yaw, float(tilt), z, q_pre, q_grasp, q_lift
             except IKFailed as exc:
                 last = exc

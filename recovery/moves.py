@@ -2,8 +2,8 @@
 
 `Kinematics` answers the two pose questions of the recovery for one robot description: the wrist camera looking
 down at a table point from a distance (`recovery.ik.solve_view_pose`), and the gripper at a point with a yaw
-(`recovery.ik.solve_grasp_pose`), each straight down or leaned away from the base by a tilt, which reaches farther;
-both raise `IKFailed` with a reason. `Mover` plans a jerk-limited,
+(`recovery.ik.solve_grasp_pose`), each straight down or leaned by a tilt (away from the base to reach farther,
+towards it for points near it); both raise `IKFailed` with a reason. `Mover` plans a jerk-limited,
 envelope-checked trajectory from the measured state (`recovery.motion.MotionPlanner`), executes it through the
 driver and logs a `move` event; a move the driver stopped early (a contact, a tracking fault) raises `DriverError`.
 Everything arm-specific comes from the robot description.
@@ -38,7 +38,8 @@ class Kinematics:
     def solve_view(self, xy_m, height_m: float, yaw_rad: float | None = None, current_q=None,
                    tilt_rad: float = 0.0, diagnose: bool = True) -> np.ndarray:
         """(7,) joints that put the wrist camera `height_m` from the table point `xy_m` along its optical axis,
-        looking at it, the axis leaned `tilt_rad` away from the base (0: straight down from `height_m`).
+        looking at it, the axis leaned `tilt_rad` away from the base (towards it when negative; 0: straight down
+        from `height_m`).
 
         Raises:
             IKFailed: no such configuration within the joint limits (the reason says why).
@@ -72,7 +73,7 @@ class Kinematics:
     def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None, tilt_rad: float = 0.0,
                     diagnose: bool = True) -> np.ndarray:
         """(7,) joints that put the grasp frame at `xyz_m`, fingers closing along yaw, approaching straight down or
-        leaned `tilt_rad` about the closing axis away from the base.
+        leaned `tilt_rad` about the closing axis away from the base (towards it when negative).
 
         Raises:
             IKFailed: no such configuration within the joint limits.
@@ -82,6 +83,21 @@ class Kinematics:
         return _q_of(solve_grasp_pose(self.robot, np.asarray(xyz_m, dtype=float), yaw_rad=yaw_rad,
                                       current_q=current_q, envelope=self.envelope, tilt_rad=tilt_rad,
                                       diagnose=diagnose))
+
+    def solve_grasp_chain(self, xy_m, heights_m, yaw_rad: float | None, tilt_rad: float = 0.0, current_q=None,
+                          diagnose: bool = True) -> list[np.ndarray]:
+        """(7,) joints for the grasp frame over `xy_m` at each of `heights_m` (m) in turn (e.g. approach, grasp,
+        lift), with one yaw and tilt, each solved from the previous answer (the first from `current_q`).
+
+        Raises:
+            IKFailed: one of the poses has no solution (`solve_grasp`).
+        """
+        qs, q = [], current_q
+        for z in heights_m:
+            q = self.solve_grasp(np.array([xy_m[0], xy_m[1], z]), yaw_rad, current_q=q, tilt_rad=tilt_rad,
+                                 diagnose=diagnose)
+            qs.append(q)
+        return qs
 
     def frame_xy_m(self, q, frame: str) -> np.ndarray:
         """(2,) world xy of a frame at joints `q` (m)."""

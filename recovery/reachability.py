@@ -140,10 +140,7 @@ def _grasp_tilt(kinematics, p: np.ndarray, tilts, rest_height_m: float, config, 
         z = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m, tilt)
         diagnose = k == len(tilts) - 1
         try:
-            q_pre = kinematics.solve_grasp(np.array([p[0], p[1], z + config.approach_height_m]), None,
-                                           current_q=current_q, tilt_rad=tilt, diagnose=diagnose)
-            kinematics.solve_grasp(np.array([p[0], p[1], z]), None, current_q=q_pre, tilt_rad=tilt,
-                                   diagnose=diagnose)
+            kinematics.solve_grasp_chain(p, (z + config.approach_height_m, z), None, tilt, current_q, diagnose)
             return float(tilt)
         except IKFailed as exc:
             last = exc

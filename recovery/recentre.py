@@ -1,15 +1,16 @@
 """Finding the object in the wrist image and centring the camera over it.
 
-`find_object` is the bounded search (every look straight down where the arm can, else leaned away from the base):
+`find_object` is the bounded search (every look straight down where the arm can, else leaning):
 the first look from `recovery.view_height_m` over the predicted spot; when the
 object is not in that image, a higher look (`recovery.search_height_m`, a wider view) over the same spot, then a
 ring of `recovery.search_ring_points` higher looks `recovery.search_ring_radius_m` around it (spots off the table or
 with no view pose are skipped). It raises `ObjectNotFound` when none of those images shows the object.
 
 `recentre` is the visual servo: each wrist detection is back-projected through the camera's pose at capture onto the
-object's rest plane, the camera moves to look at that point from the view height (straight down, or leaned away from
-the base where the arm cannot reach it straight down), and it looks again, until the detection lies within `recovery.servo_tolerance_px` of the principal point (and not on the border)
-or `recovery.servo_max_iterations` moves are spent. Before each move the estimated object position is checked like
+object's rest plane, the camera moves to look at that point from the view height (straight down, or leaning where
+the arm cannot look straight down), and it looks again, until the detection lies within
+`recovery.servo_tolerance_px` of the principal point (and not on the border) or `recovery.servo_max_iterations`
+moves are spent. Before each move the estimated object position is checked like
 any target (`recovery.reachability`): an object seen off the table or out of reach raises `TargetUnreachable`.
 """
 from __future__ import annotations
@@ -32,8 +33,8 @@ def ring_spots(centre_xy_m, radius_m: float, count: int) -> np.ndarray:
 
 
 def look_from(ctx: RecoveryContext, xy_m, height_m: float, purpose: str) -> Sighting | None:
-    """Move the camera to look at `xy_m` from `height_m` away, then look: straight down, or leaned away from the
-    base by the least of the scenario's tilts that has a view pose.
+    """Move the camera to look at `xy_m` from `height_m` away, then look: straight down, or leaning by the first
+    of the scenario's tilts that has a view pose.
 
     Raises:
         IKFailed: no view pose there. EnvelopeViolation / DriverError: from the motion.
