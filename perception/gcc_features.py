@@ -40,7 +40,7 @@ from itertools import combinations
 import numpy as np
 import scipy.fft
 
-from perception.highpass import HighpassedClip, highpass_sos
+from perception.highpass import HighpassedClip, highpass_sos, sosfilt
 
 N_CHANNELS = 7
 PAIRS = tuple(combinations(range(N_CHANNELS), 2))   # 21 (i, j), i < j
@@ -191,8 +191,6 @@ def gcc_features(audio: np.ndarray, config: GccConfig | None = None, clip: Highp
     `clip`: the clip's `perception.highpass.HighpassedClip` (shares the filtered channel mean with other features),
     or None.
     """
-    from scipy import signal
-
     cfg = config or GccConfig()
     a = np.asarray(audio)
     if a.ndim != 2 or a.shape[0] != N_CHANNELS:
@@ -203,7 +201,7 @@ def gcc_features(audio: np.ndarray, config: GccConfig | None = None, clip: Highp
     seg = a[:, start:stop]              # the frames are windowed in float64, so float32 samples need no copy here
     if seg.shape[1] < cfg.window_samples:                      # a short clip: zero-pad its end
         seg = np.pad(np.asarray(seg, dtype=np.float64), ((0, 0), (0, cfg.window_samples - seg.shape[1])))
-        hp = signal.sosfilt(highpass_sos(cfg.highpass_hz, cfg.sample_rate), seg, axis=-1)
+        hp = sosfilt(highpass_sos(cfg.highpass_hz, cfg.sample_rate), seg)
     else:                                                      # kept in the clip for the localiser's windows
         hp = clip.channels_causal(cfg.highpass_hz, start, stop)
     energy = _frame_energy(hp, cfg) + 1e-20                                            # (frames, 7)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import functools
 import math
 
+import numba
 import numpy as np
 from scipy import signal
 
@@ -78,6 +79,58 @@ def _edge(sos: np.ndarray) -> int:
     return 3 * ntaps
 
 
+@numba.njit(cache=True, nogil=True)
+def _biquad_pair(sos, x, state, y):  # pragma: no cover - compiled
+    """Two second-order sections in direct form II transposed over each row of x (R, N) into y (R, N) float64,
+    from and into state (R, 2, 2): scipy's `sosfilt` loop, the same operations in the same order."""
+    b00, b01, b02, a01, a02 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
+    b10, b11, b12, a11, a12 = sos[1, 0], sos[1, 1], sos[1, 2], sos[1, 4], sos[1, 5]
+    for r in range(x.shape[0]):
+        s00, s01, s10, s11 = state[r, 0, 0], state[r, 0, 1], state[r, 1, 0], state[r, 1, 1]
+        for n in range(x.shape[1]):
+            v = np.float64(x[r, n])
+            o = b00 * v + s00
+            s00 = b01 * v - a01 * o + s01
+            s01 = b02 * v - a02 * o
+            v = o
+            o = b10 * v + s10
+            s10 = b11 * v - a11 * o + s11
+            s11 = b12 * v - a12 * o
+            y[r, n] = o
+        state[r, 0, 0], state[r, 0, 1], state[r, 1, 0], state[r, 1, 1] = s00, s01, s10, s11
+
+
+def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray | None = None):
+    """`scipy.signal.sosfilt(sos, x, axis=-1, zi=zi)`: the same samples (float64), by a compiled loop for the
+    two-section filters of this module (several times faster than scipy's on multi-channel float32 input, which
+    scipy converts and walks channel by channel); scipy's own for any other filter or dtype.
+
+    Args:
+        sos: (S, 6) second-order sections. x: (..., N) float32 or float64 signals.
+        zi: (S, ..., 2) initial states (scipy's layout), or None (from rest).
+
+    Returns:
+        y (..., N) float64, or (y, zf) with the final states (S, ..., 2) when `zi` is given.
+    """
+    x = np.asarray(x)
+    sos = np.asarray(sos, dtype=np.float64)
+    if sos.shape != (2, 6) or x.dtype not in (np.float32, np.float64) or x.ndim == 0 or x.shape[-1] == 0:
+        return signal.sosfilt(sos, x, axis=-1) if zi is None else signal.sosfilt(sos, x, axis=-1, zi=zi)
+    lead = x.shape[:-1]
+    rows = x.reshape(-1, x.shape[-1])
+    if zi is None:
+        state = np.zeros((rows.shape[0], 2, 2))
+    else:
+        state = np.array(np.moveaxis(np.broadcast_to(zi, (2,) + lead + (2,)).reshape(2, -1, 2), 0, 1),
+                         dtype=np.float64, order="C")                         # a writable copy
+    y = np.empty(rows.shape, dtype=np.float64)
+    _biquad_pair(sos, rows, state, y)
+    y = y.reshape(x.shape)
+    if zi is None:
+        return y
+    return y, np.moveaxis(state, 1, 0).reshape((2,) + lead + (2,))
+
+
 def _zi(zi: np.ndarray, ndim: int) -> np.ndarray:
     return zi.reshape((len(zi),) + (1,) * (ndim - 1) + (2,))
 
@@ -86,13 +139,13 @@ def _forward(sos: np.ndarray, zi: np.ndarray, x: np.ndarray) -> np.ndarray:
     """(..., N + 2 edge) forward pass of `sosfiltfilt` over the odd extension of (..., N) signals."""
     edge = _edge(sos)
     ext = np.concatenate([2 * x[..., :1] - x[..., edge:0:-1], x, 2 * x[..., -1:] - x[..., -2:-edge - 2:-1]], axis=-1)
-    y, _ = signal.sosfilt(sos, ext, axis=-1, zi=_zi(zi, x.ndim) * ext[..., :1])
+    y, _ = sosfilt(sos, ext, zi=_zi(zi, x.ndim) * ext[..., :1])
     return y
 
 
 def _backward(sos: np.ndarray, zi: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """The backward pass of `sosfiltfilt` over a forward pass (..., M): (..., M), in forward order."""
-    y, _ = signal.sosfilt(sos, forward[..., ::-1], axis=-1, zi=_zi(zi, forward.ndim) * forward[..., -1:])
+    y, _ = sosfilt(sos, forward[..., ::-1], zi=_zi(zi, forward.ndim) * forward[..., -1:])
     return y[..., ::-1]
 
 
@@ -190,9 +243,9 @@ class HighpassedClip:
             if len(x) > 2 * settle:
                 edge = _edge(sos)
                 y = self._forward_of_mono(key)[edge:edge + len(x)].copy()
-                y[:settle] = signal.sosfilt(sos, x[:settle])
+                y[:settle] = sosfilt(sos, x[:settle])
             else:
-                y = signal.sosfilt(sos, x)
+                y = sosfilt(sos, x)
             self._mono_causal[key] = y
         return self._mono_causal[key]
 
@@ -210,7 +263,7 @@ class HighpassedClip:
             if a == start and b == stop:
                 return y
         sos, _, _ = self._filter(key)
-        y = signal.sosfilt(sos, self.audio[..., start:stop], axis=-1)   # converts to float64 (its one copy)
+        y = sosfilt(sos, self.audio[..., start:stop])                  # float64 out: its one copy
         self._causal.setdefault(key, []).append((start, stop, y))
         return y
 
@@ -277,4 +330,4 @@ class HighpassedClip:
         return None
 
 
-__all__ = ["HighpassedClip", "highpass_sos", "passes", "settle_samples", "zero_phase", "ORDER"]
+__all__ = ["HighpassedClip", "highpass_sos", "passes", "settle_samples", "sosfilt", "zero_phase", "ORDER"]

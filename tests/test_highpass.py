@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from perception.highpass import HighpassedClip, highpass_sos, settle_samples, zero_phase
+from perception.highpass import HighpassedClip, highpass_sos, settle_samples, sosfilt, zero_phase
 
 FS = 48000.0
 CORNER = 1000.0
@@ -25,6 +25,23 @@ def _clip(n: int = 30000, seed: int = 0) -> np.ndarray:
 def _close(a: np.ndarray, b: np.ndarray) -> float:
     """Largest difference relative to the largest magnitude of b."""
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def test_compiled_sosfilt_is_scipys_bit_for_bit():
+    sos = highpass_sos(CORNER, FS)
+    x32 = _clip(4000, seed=3)
+    for x in (x32, x32.astype(np.float64), x32[2], x32[:, ::-1], np.stack([x32, 2 * x32])):
+        y = sosfilt(sos, x)
+        assert y.dtype == np.float64 and y.shape == x.shape
+        np.testing.assert_array_equal(y, signal.sosfilt(sos, x, axis=-1))
+        zi = signal.sosfilt_zi(sos).reshape((2,) + (1,) * (x.ndim - 1) + (2,)) * x[..., :1]
+        y, zf = sosfilt(sos, x, zi=zi)
+        y_ref, zf_ref = signal.sosfilt(sos, x, axis=-1, zi=zi)
+        np.testing.assert_array_equal(y, y_ref)
+        np.testing.assert_array_equal(zf, zf_ref)
+    # another filter order runs scipy's own loop, with the same result
+    sos6 = signal.butter(6, CORNER, "highpass", fs=FS, output="sos")
+    np.testing.assert_array_equal(sosfilt(sos6, x32), signal.sosfilt(sos6, x32, axis=-1))
 
 
 def test_zero_phase_is_scipys_sosfiltfilt_bit_for_bit():
