@@ -65,12 +65,26 @@ def trainable_parts(model) -> list[str]:
     return [name for name, child in model.net.named_children() if any(True for _ in child.parameters())]
 
 
+def is_module_path(model, path: str) -> bool:
+    """Whether `path` names a module of the network that holds parameters (a top-level part such as `decoder`, or
+    one inside it such as `decoder.mlp.5`, the decoder's output layer)."""
+    try:
+        module = model.net.get_submodule(path)
+    except AttributeError:
+        return False
+    return module is not model.net and any(True for _ in module.parameters())
+
+
+def _in_parts(param_name: str, parts: tuple[str, ...]) -> bool:
+    return any(param_name == p or param_name.startswith(p + ".") for p in parts)
+
+
 def fine_tune(base, data, recipe, train_only: tuple[str, ...] = ()):
     """A copy of `base` fine-tuned on `data` (every member of an ensemble, each from its own weights).
 
     Args:
-        train_only: the network's top-level parts to train (`trainable_parts`); the others keep their weights.
-            Empty: every part is trained.
+        train_only: the network's modules to train (`is_module_path`: top-level parts or modules inside them); the
+            others keep their weights. Empty: every part is trained.
     """
     from perception.models.networks import NetworkModel
     from perception.training import fit
@@ -79,7 +93,7 @@ def fine_tune(base, data, recipe, train_only: tuple[str, ...] = ()):
     for m in members:
         if train_only:
             for name, param in m.net.named_parameters():
-                param.requires_grad_(name.split(".")[0] in train_only)
+                param.requires_grad_(_in_parts(name, train_only))
         fit(m, data, None, recipe, progress=False, log=lambda *_: None)
         for param in m.net.parameters():
             param.requires_grad_(True)
@@ -102,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--train-only", default="", metavar="PARTS",
                    help="comma-separated parts of the network to fine-tune, the others frozen (multimodal: audio, "
-                        "track, localisation, fusion, decoder; default: all)")
+                        "track, localisation, fusion, decoder, or a module inside one such as decoder.mlp.5; "
+                        "default: all)")
     p.add_argument("--report", type=Path, default=None, help="write the results as JSON")
     p.add_argument("--out", type=Path, default=None, help="also write the model fine-tuned on all drops")
     p.add_argument("--no-progress", action="store_true")
@@ -139,11 +154,10 @@ def main(argv: list[str] | None = None) -> int:
         if len(ds) < args.folds:
             return _error(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
         train_only = tuple(part for part in args.train_only.split(",") if part)
-        parts = trainable_parts(base)
-        unknown = [part for part in train_only if part not in parts]
+        unknown = [part for part in train_only if not is_module_path(base, part)]
         if unknown:
-            return _error(f"--train-only: {unknown[0]!r} is not a part of the {base.name} network; its parts are "
-                          f"{', '.join(parts)}")
+            return _error(f"--train-only: {unknown[0]!r} is not a module of the {base.name} network; its parts are "
+                          f"{', '.join(trainable_parts(base))} (or a module inside one, e.g. decoder.mlp.5)")
         data = TrainData.load(ds, base, progress=not args.no_progress)
         recipe = Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(),
                         weight_decay=0.0, grad_clip=0.0, seed=args.seed)

@@ -298,6 +298,9 @@ def test_train_and_finetune_clis(tiny_dataset, tmp_path):
     assert rep["zero_shot"]["tde_cm_mean"] != rep["fine_tuned"]["tde_cm_mean"]
     r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(tmp_path / "none.pt"))
     assert r.returncode == 2 and "no such checkpoint file" in r.stderr
+    r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(ckpt), "--folds", "2",
+             "--train-only", "decoder.nope", "--no-progress")
+    assert r.returncode == 2 and "'decoder.nope' is not a module of the b3 network" in r.stderr
 
 
 def test_an_ensemble_averages_its_members(tiny_dataset, tmp_path):
@@ -342,3 +345,9 @@ def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset
     moved = {name.split(".")[0] for name in before if not torch.equal(before[name], after[name])}
     assert moved == {"decoder"}
     assert all(p.requires_grad for p in tuned.net.parameters())       # nothing left frozen for later training
+    # a module inside a part: only the decoder's output layer moves
+    tuned = fine_tune(base, data, Recipe(epochs=1, batch_size=4, lr=1e-3, milestones=(), weight_decay=0.0,
+                                         grad_clip=0.0), train_only=("decoder.mlp.5",))
+    after = tuned.net.state_dict()
+    assert {name for name in before if not torch.equal(before[name], after[name])} == \
+        {"decoder.mlp.5.weight", "decoder.mlp.5.bias"}
