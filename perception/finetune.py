@@ -7,7 +7,8 @@ for each fold the checkpoint's model is evaluated on the fold as it is (zero-sho
 with the paper's settings (Adam, lr 1e-5, batch 4, 3 epochs; the last epoch kept: there is no validation split) and
 evaluated on the fold again. Each drop is thus predicted once before and once after fine-tuning by a model that never
 trained on it. The report gives the end-location error (cm; mean, std, median) and the task success rate at the
-scenario's view height before and after, and a two-tailed paired t-test between them. `--out` also writes the model
+scenario's view height before and after, and a two-tailed paired t-test between them; as a yardstick, also for the
+zero-shot end points shifted by the other folds' mean residual (`shift_corrected`). `--out` also writes the model
 fine-tuned on all the drops. Exit status 2 with one line on stderr for a user error.
 """
 from __future__ import annotations
@@ -58,6 +59,18 @@ def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = T
         log(f"fold {k + 1}/{folds}: {len(train_idx)} fine-tune / {len(test_idx)} held out drops: "
             f"end error {e0:.2f} -> {e1:.2f} cm")
     return {"before_end_xy_m": before, "after_end_xy_m": after, "folds": [p.tolist() for p in parts]}
+
+
+def shift_corrected(before_xy_m: np.ndarray, truth_xy_m: np.ndarray, folds: list) -> np.ndarray:
+    """(n, 2) zero-shot end points moved by the mean zero-shot residual (truth - prediction) of the other folds:
+    the simplest adaptation there is (two numbers per fold), as a yardstick. Where it does not lower the error
+    either, the new data hold no systematic shift that its folds can learn."""
+    out = np.array(before_xy_m, dtype=float)
+    n = len(out)
+    for test_idx in folds:
+        train_idx = np.setdiff1d(np.arange(n), test_idx)
+        out[test_idx] += (truth_xy_m[train_idx] - before_xy_m[train_idx]).mean(axis=0)
+    return out
 
 
 def trainable_parts(model) -> list[str]:
@@ -168,20 +181,25 @@ def main(argv: list[str] | None = None) -> int:
                             train_only=train_only)
         err0 = 100 * np.linalg.norm(cv["before_end_xy_m"] - data.end_xy_m, axis=1)
         err1 = 100 * np.linalg.norm(cv["after_end_xy_m"] - data.end_xy_m, axis=1)
+        shifted = shift_corrected(cv["before_end_xy_m"], data.end_xy_m, cv["folds"])
+        err_shift = 100 * np.linalg.norm(shifted - data.end_xy_m, axis=1)
         report = {"dataset": str(args.data), "checkpoint": str(args.checkpoint), "model": base.name,
                   "folds": args.folds, "recipe": recipe.to_dict(), "train_only": list(train_only),
                   "zero_shot": summarize_errors(err0),
                   "fine_tuned": summarize_errors(err1),
+                  "shift_corrected": summarize_errors(err_shift),
                   "p_value_paired": float(stats.ttest_rel(err0, err1).pvalue) if len(err0) > 1 else None}
         height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
         truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
-        for key, ends in (("zero_shot", cv["before_end_xy_m"]), ("fine_tuned", cv["after_end_xy_m"])):
+        for key, ends in (("zero_shot", cv["before_end_xy_m"]), ("fine_tuned", cv["after_end_xy_m"]),
+                          ("shift_corrected", shifted)):
             report[key]["task_success_rate"] = float(np.mean(task_success(ends, truth_pos, ds.calibration, height)))
         report["view_height_m"] = height
         print(f"end error (cm): zero-shot {report['zero_shot']['tde_cm_mean']:.2f} "
               f"(median {report['zero_shot']['tde_cm_median']:.2f}), fine-tuned "
               f"{report['fine_tuned']['tde_cm_mean']:.2f} (median {report['fine_tuned']['tde_cm_median']:.2f}); "
-              f"paired t-test p = {report['p_value_paired']:.3g}")
+              f"paired t-test p = {report['p_value_paired']:.3g}; for comparison, the zero-shot end points shifted "
+              f"by the other folds' mean residual: {report['shift_corrected']['tde_cm_mean']:.2f}")
         if args.report:
             args.report.parent.mkdir(parents=True, exist_ok=True)
             args.report.write_text(json.dumps(report, indent=2) + "\n")

@@ -294,7 +294,7 @@ def test_train_and_finetune_clis(tiny_dataset, tmp_path):
     import json
 
     rep = json.loads(report.read_text())
-    assert rep["zero_shot"]["n"] == rep["fine_tuned"]["n"] == 10
+    assert rep["zero_shot"]["n"] == rep["fine_tuned"]["n"] == rep["shift_corrected"]["n"] == 10
     assert rep["zero_shot"]["tde_cm_mean"] != rep["fine_tuned"]["tde_cm_mean"]
     r = _run("perception.finetune", "--data", str(tiny_dataset), "--checkpoint", str(tmp_path / "none.pt"))
     assert r.returncode == 2 and "no such checkpoint file" in r.stderr
@@ -331,6 +331,17 @@ def test_an_ensemble_averages_its_members(tiny_dataset, tmp_path):
     b1 = save_checkpoint(tmp_path / "b1.pt", B1())
     r = _run("perception.ensemble", str(paths[0]), str(b1), "--out", str(tmp_path / "bad.pt"))
     assert r.returncode == 2 and "only networks can be averaged" in r.stderr
+
+
+def test_shift_correction_moves_each_fold_by_the_other_folds_mean_residual():
+    from perception.finetune import shift_corrected
+
+    truth = np.zeros((6, 2))
+    before = np.array([[1.0, 0], [1, 0], [1, 0], [3, 0], [3, 0], [3, 0]])
+    out = shift_corrected(before, truth, [np.array([0, 1, 2]), np.array([3, 4, 5])])
+    np.testing.assert_allclose(out[:3], [[-2.0, 0]] * 3)     # moved by the other fold's mean residual, -3
+    np.testing.assert_allclose(out[3:], [[2.0, 0]] * 3)      # by -1
+    np.testing.assert_allclose(before[0], [1.0, 0])          # the input is kept
 
 
 def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset):
