@@ -1,11 +1,13 @@
 """Milliseconds per prediction of every model, features included, on one thread.
 
-    python bench/inference.py [--data data/S] [--split test] [--drops 40] [--checkpoints checkpoints/]
+    python bench/inference.py [--data data/S] [--split test] [--drops 40] [--checkpoints checkpoints/] [--scipy-filter]
 
 For B1 and every checkpoint in the folder: the median and 90th percentile wall time of `model.predict(observation,
 calibration)` over `--drops` drops (each drop's audio features are computed inside the call, as on the robot; the
 drop files are read before timing). One thread for torch and the numeric libraries (set before they are imported).
 Target for the default multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
+`--scipy-filter` runs the 1 kHz high-pass with scipy's `sosfilt` instead of the compiled loop that gives the same
+samples (`perception.highpass.sosfilt`), to measure what that loop saves.
 """
 from __future__ import annotations
 
@@ -29,8 +31,19 @@ def main() -> int:
     p.add_argument("--split", default="test")
     p.add_argument("--drops", type=int, default=40)
     p.add_argument("--checkpoints", type=Path, default=None, help="default: the shipped checkpoints")
+    p.add_argument("--scipy-filter", action="store_true", help="the high-pass by scipy's sosfilt (for comparison)")
     args = p.parse_args()
     torch.set_num_threads(1)
+    if args.scipy_filter:
+        from scipy import signal
+
+        import perception.gcc_features
+        import perception.highpass
+
+        def scipy_sosfilt(sos, x, zi=None):
+            return signal.sosfilt(sos, x, axis=-1) if zi is None else signal.sosfilt(sos, x, axis=-1, zi=zi)
+
+        perception.highpass.sosfilt = perception.gcc_features.sosfilt = scipy_sosfilt
     from perception.checkpoint import checkpoints_dir, load_checkpoint
     from perception.models import load_all
     from perception.observation import ObservationDataset
@@ -43,7 +56,8 @@ def main() -> int:
     n = min(args.drops, len(ds))
     obs = [ds.observation(i) for i in range(n)]
     models = [load_all()["b1"]()] + [load_checkpoint(f) for f in sorted(folder.glob("*.pt"))]
-    print(f"{n} drops of {args.data} ({args.split}), one thread, features included")
+    print(f"{n} drops of {args.data} ({args.split}), one thread, features included, high-pass by "
+          f"{'scipy' if args.scipy_filter else 'the compiled loop'}")
     print(f"{'model':<12} {'median ms':>10} {'p90 ms':>8}   description")
     for model in models:
         model.predict(obs[0], ds.calibration)            # warm-up (lazy imports, allocator)

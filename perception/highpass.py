@@ -13,6 +13,10 @@ classical localiser (`perception.acoustic_localisation`) all high-pass the same 
 `HighpassedClip` holds one clip's results, so that a model that uses several of these features filters each signal
 once, the seven channels in windows only, and passes that two of them have in common only once.
 
+Every pass runs through `sosfilt`, a compiled (numba) loop over the two sections with scipy's operations in scipy's
+order, so its samples are scipy's `sosfilt` samples bit for bit; it is several times faster on the seven float32
+channels of the GCC crop, which scipy converts and filters one strided channel at a time.
+
 Why a filter started elsewhere gives the same samples: the filter is linear and stable, so two runs over the same
 input that start from different states differ by the free response to the difference of their states, which dies
 away as the slowest pole's radius r to the power of the samples filtered. After `settle_samples` (1e-24 of the start;
