@@ -1,28 +1,24 @@
 """Milliseconds per prediction of every model, features included, on one thread.
 
     python bench/inference.py [--data data/S] [--split test] [--drops 40] [--checkpoints checkpoints/] [--scipy-filter]
+        [--no-thread-limit]
 
 For B1 and every checkpoint in the folder: the median and 90th percentile wall time of `model.predict(observation,
 calibration)` over `--drops` drops (each drop's audio features are computed inside the call, as on the robot; the
-drop files are read before timing). One thread for torch and the numeric libraries (set before they are imported).
-Target for the default multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
+drop files are read before timing). `predict` runs on one thread by itself (`perception.threads`), so the machine's
+default thread settings are left as they are: the figures are what a caller gets. Target for the default multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
 `--scipy-filter` runs the 1 kHz high-pass with scipy's `sosfilt` instead of the compiled loop that gives the same
-samples (`perception.highpass.sosfilt`), to measure what that loop saves.
+samples (`perception.highpass.sosfilt`), to measure what that loop saves; `--no-thread-limit` lets `predict` use
+the libraries' default threads, to measure what the one-thread limit saves.
 """
 from __future__ import annotations
 
-import os
+import argparse
+import sys
+import time
+from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
-
-import argparse  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
 
 
 def main() -> int:
@@ -32,8 +28,15 @@ def main() -> int:
     p.add_argument("--drops", type=int, default=40)
     p.add_argument("--checkpoints", type=Path, default=None, help="default: the shipped checkpoints")
     p.add_argument("--scipy-filter", action="store_true", help="the high-pass by scipy's sosfilt (for comparison)")
+    p.add_argument("--no-thread-limit", action="store_true",
+                   help="predict with the libraries' default threads (for comparison)")
     args = p.parse_args()
-    torch.set_num_threads(1)
+    if args.no_thread_limit:
+        import contextlib
+
+        import perception.models.base
+
+        perception.models.base.single_threaded = contextlib.nullcontext
     if args.scipy_filter:
         from scipy import signal
 
@@ -56,7 +59,8 @@ def main() -> int:
     n = min(args.drops, len(ds))
     obs = [ds.observation(i) for i in range(n)]
     models = [load_all()["b1"]()] + [load_checkpoint(f) for f in sorted(folder.glob("*.pt"))]
-    print(f"{n} drops of {args.data} ({args.split}), one thread, features included, high-pass by "
+    threads = "default threads" if args.no_thread_limit else "one thread (inside predict)"
+    print(f"{n} drops of {args.data} ({args.split}), {threads}, features included, high-pass by "
           f"{'scipy' if args.scipy_filter else 'the compiled loop'}")
     print(f"{'model':<12} {'median ms':>10} {'p90 ms':>8}   description")
     for model in models:

@@ -35,7 +35,6 @@ you trust (as for any scikit-learn model file), and with a matching scikit-learn
 from __future__ import annotations
 
 import dataclasses
-import functools
 import pickle
 import time
 from dataclasses import dataclass, field
@@ -49,6 +48,7 @@ from perception.acoustic_localisation import (PAIRS, SPEED_OF_SOUND_MPS, ImpactS
 from perception.highpass import HighpassedClip
 from perception.models.base import EndPointModel, Prediction, register
 from perception.observation import Calibration, Observation, ObservationError
+from perception.threads import thread_pools
 from perception.track_features import end_velocity, n_real_points
 from perception.trajectory import POST_LEN
 
@@ -331,15 +331,6 @@ def _regressor(params: dict, seed: int):
     return HistGradientBoostingRegressor(random_state=seed, early_stopping=False, **params)
 
 
-@functools.lru_cache(maxsize=1)
-def _thread_controller():
-    """The numeric libraries' thread pools, found once (after scikit-learn is loaded): `threadpool_limits` looks them
-    up again on every call, which costs about 1 ms, as much as a prediction's trees."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
 def fit_regressors(X: np.ndarray, Y: np.ndarray, params: dict, seed: int = 0) -> list:
     """One fitted `HistGradientBoostingRegressor` per column of Y (n, 2), on one thread (OpenMP limited to 1: on a
     shared 2-core machine more threads make the fit several times slower)."""
@@ -378,7 +369,7 @@ class B6(EndPointModel):
 
     def predict_features(self, X: np.ndarray, last_xy: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """(n, 2) predicted end xy (m) from a design matrix (one thread)."""
-        with _thread_controller().limit(limits=1):
+        with thread_pools().limit(limits=1):
             T = np.column_stack([e.predict(X) for e in self.estimators])
         return last_xy + from_target(T, direction, self.config.target_frame)
 

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from perception.observation import Calibration, Observation, ObservationError
+from perception.threads import single_threaded
 from perception.trajectory import OBSERVED_LEN
 
 COMPLETE_LEN = 135
@@ -60,12 +61,14 @@ class EndPointModel(abc.ABC):
         """Predictions for several drops of one setup, in order."""
 
     def predict(self, observation: Observation, calibration: Calibration) -> Prediction:
-        """The prediction for one drop."""
+        """The prediction for one drop (the robot's case), computed on one thread (`perception.threads`: a single
+        drop's work is too small to gain from more; on two cores two threads make it slower)."""
         if not isinstance(observation, Observation):
             raise ObservationError(f"expected a perception.observation.Observation, got {type(observation).__name__}")
         if not isinstance(calibration, Calibration):
             raise ObservationError(f"expected a perception.observation.Calibration, got {type(calibration).__name__}")
-        return self.predict_batch([observation], calibration)[0]
+        with single_threaded():
+            return self.predict_batch([observation], calibration)[0]
 
     @abc.abstractmethod
     def state(self) -> dict[str, Any]:
