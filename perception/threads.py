@@ -2,8 +2,8 @@
 
 A drop's arrays are small (a few hundred GCC frames, three small networks): splitting their matrix products and
 convolutions over threads costs more in hand-offs than it gains. On the 2-core machine a one-drop prediction of the
-default multimodal model takes about 18.5 ms with one thread and 28-37 ms (90th percentile up to 80 ms) with the
-libraries' default of one thread per core. `single_threaded()` limits OpenBLAS, OpenMP (torch's included) and torch's
+default multimodal model takes about 19 ms with one thread and 24-29 ms (90th percentile above 120 ms) with the
+libraries' default of one thread per core (`python bench/inference.py [--no-thread-limit]`). `single_threaded()` limits OpenBLAS, OpenMP (torch's included) and torch's
 own intra-op pool to one thread for a block and restores them after.
 
 The limits are process-wide, not per thread: heavy numeric work in another thread of the process runs on one thread
