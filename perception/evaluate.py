@@ -24,8 +24,9 @@ JSON report::
 (exactly these keys; the markdown table's caption names the dataset, split and drop count.)
 
 With `--plots DIR`: `fig5_trajectories.png` (the paper's Fig. 5: a few drops' true complete trajectories and every
-model's prediction, wrist px at the release pose) and `errors_<model>.png` (a histogram of each model's displacement
-errors).
+model's prediction, wrist px at the release pose), `errors_<model>.png` (a histogram of each model's displacement
+errors) and, with a multimodal checkpoint, `paired_<model>.png` (each other model's per-drop error against the
+multimodal model's: the pairs behind the t-test).
 
 Exit status: 0 done; 2 bad input (a missing or foreign dataset or checkpoint folder, no checkpoint, a corrupt or
 unknown checkpoint, an unknown split or model, a model that cannot predict on this dataset, an unwritable output),
@@ -219,6 +220,39 @@ def write_plots(result: dict, folder: Path, calibration, n_drops: int = N_FIG5) 
         ax.legend(fontsize=8)
         fig.tight_layout()
         p = folder / f"errors_{name}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    if REFERENCE in result["errors"]:
+        written += _paired_plots(result["errors"], folder, plt)
+    return written
+
+
+def _paired_plots(errors: dict, folder: Path, plt) -> list[Path]:
+    """`paired_<model>.png` for every model but the reference: its per-drop error against the multimodal model's
+    (the pairs the t-test compares; points above the diagonal are drops where the multimodal model is closer)."""
+    ref = errors[REFERENCE]
+    written = []
+    for name, e in errors.items():
+        if name == REFERENCE:
+            continue
+        top = float(max(np.percentile(ref, 99.5), np.percentile(e, 99.5), 1.0))
+        fig, ax = plt.subplots(figsize=(4.4, 4.2))
+        ax.plot(np.clip(ref, 0, top), np.clip(e, 0, top), ".", ms=3, alpha=0.6)
+        ax.plot([0, top], [0, top], "k-", lw=0.8)
+        closer = float(np.mean(ref < e))
+        p_value = paired_p_value(e, ref)
+        p_text = "undefined" if p_value is None else f"{p_value:.2g}"
+        ax.set_xlabel(f"{REFERENCE} error (cm)")
+        ax.set_ylabel(f"{name} error (cm)")
+        ax.set_title(f"{name} vs {REFERENCE}: mean {e.mean():.2f} vs {ref.mean():.2f} cm,\n"
+                     f"p = {p_text}, {REFERENCE} closer on {100 * closer:.0f} % of {len(e)}",
+                     fontsize=9)
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, top)
+        ax.set_aspect("equal")
+        fig.tight_layout()
+        p = folder / f"paired_{name}.png"
         fig.savefig(p, dpi=110)
         plt.close(fig)
         written.append(p)

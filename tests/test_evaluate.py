@@ -54,8 +54,10 @@ def test_report_and_plots(tiny_dataset, ckpt_dir, tmp_path, capsys):
     assert rep["models"]["b1"]["tde_cm_std"] == pytest.approx(err.std())
     md = (tmp_path / "t.md").read_text()
     assert "| b6 |" in md and "10 drops" in md
-    for f in ("fig5_trajectories.png", "errors_b1.png", "errors_b6.png", "errors_multimodal.png"):
+    for f in ("fig5_trajectories.png", "errors_b1.png", "errors_b6.png", "errors_multimodal.png", "paired_b1.png",
+              "paired_b6.png"):
         assert (tmp_path / "plots" / f).stat().st_size > 1000
+    assert not (tmp_path / "plots" / "paired_multimodal.png").exists()
     out = capsys.readouterr().out
     assert "| b1 |" in out
 
