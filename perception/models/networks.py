@@ -182,14 +182,6 @@ class NetworkModel(EndPointModel):
             return audio_features(observation.audio, AudioFeatureConfig.paper()).astype(np.float16)
         return None
 
-    def localisation_raw(self, observations: Sequence[Observation], observed_px: np.ndarray,
-                         calibration: Calibration) -> np.ndarray | None:
-        """(B, F) raw classical localisation features of a batch (None when the model does not use them)."""
-        if self.localisation is None:
-            return None
-        impacts = np.stack([self.localisation.impacts(o) for o in observations])
-        return self.localisation.raw(impacts, observed_px, calibration)
-
     def make_inputs(self, audio: np.ndarray | None, observed_px: np.ndarray, calibration: Calibration,
                     localisation: np.ndarray | None = None) -> list:
         """The network's input tensors for a batch: audio (B, ...) features, observed (B, 65, 2) wrist px, raw
