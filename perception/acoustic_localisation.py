@@ -44,7 +44,8 @@ import numpy as np
 
 from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
 from perception.errors import PerceptionError
-from perception.highpass import HighpassedClip, highpass_sos, passes
+from perception.gcc_features import inverse_dft_at_lags
+from perception.highpass import HighpassedClip
 
 N_MICS = 7
 PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(N_MICS), 2))   # 21 pairs (i, j), i < j
@@ -135,16 +136,6 @@ def _check_finite(clip: HighpassedClip) -> None:
     # 1e308) needs the sample-by-sample look.
     if not np.all(np.isfinite(clip.mono)) and not np.all(np.isfinite(clip.audio)):
         raise LocalisationError("audio holds NaN or infinite samples")
-
-
-def highpass(audio: np.ndarray, sample_rate: float, corner_hz: float) -> np.ndarray:
-    """(C, N) zero-phase 4th-order Butterworth high-pass (the same filter on every channel keeps their delays)."""
-    from scipy import signal
-
-    if not passes(corner_hz, sample_rate):
-        return np.asarray(audio, dtype=np.float64)
-    return signal.sosfiltfilt(highpass_sos(float(corner_hz), float(sample_rate)), np.asarray(audio, dtype=np.float64),
-                              axis=-1)
 
 
 @dataclass(frozen=True)
@@ -274,17 +265,10 @@ def _gcc_setup(length: int, sample_rate: float, band_lo: float, band_hi: float, 
     band = slice(int(inside[0]), int(inside[-1]) + 1) if len(inside) else slice(0, 0)
     n_up = nfft * upsample
     max_lag = int(np.ceil(max_lag_s * sample_rate * upsample))
-    # The zero-padded inverse real FFT of n_up points at lags -max_lag..max_lag only: r[l] = sum_k w_k / n_up *
-    # (Re C_k cos(2 pi k l / n_up) - Im C_k sin(2 pi k l / n_up)), w_k = 2 except 1 at DC and Nyquist (whose
-    # imaginary parts the inverse FFT ignores); scaled so that a coherent pair peaks near 1.
-    k = np.arange(band.start, band.stop)
-    lags = np.arange(-max_lag, max_lag + 1)
-    phase = 2.0 * np.pi * np.outer(k, lags) / n_up
-    edge = (k == 0) | (2 * k == n_up)
-    w = np.where(edge, 1.0, 2.0)[:, None] / n_up * (n_up / max(1, len(inside)) / 2.0)
-    idft = np.empty((2 * len(k), len(lags)))                 # rows (re, im) of each bin: a complex array's layout
-    idft[0::2] = w * np.cos(phase)
-    idft[1::2] = np.where(edge[:, None], 0.0, -w * np.sin(phase))
+    # The zero-padded inverse real FFT of n_up points at lags -max_lag..max_lag only, scaled so that a coherent pair
+    # peaks near 1.
+    idft = inverse_dft_at_lags(np.arange(band.start, band.stop), np.arange(-max_lag, max_lag + 1), n_up,
+                               n_up / max(1, len(inside)) / 2.0)
     idft.flags.writeable = False
     return taper, nfft, band, max_lag, idft
 
@@ -554,4 +538,4 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 __all__ = ["PAIRS", "N_MICS", "SPEED_OF_SOUND_MPS", "LocaliserConfig", "LocalisationError", "Onsets", "ImpactSet",
            "Bearings", "detect_onsets", "pair_delays", "pair_delays_batch", "plane_wave_bearing", "plane_wave_bearings",
            "localise_impacts", "expected_delays",
-           "azimuth_to", "wrap_angle", "near_field_range", "highpass", "check_mic_positions"]
+           "azimuth_to", "wrap_angle", "near_field_range", "check_mic_positions"]

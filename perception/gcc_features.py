@@ -157,22 +157,27 @@ def _windowed_frames(seg: np.ndarray, active: np.ndarray, config: GccConfig, out
         out[...] = seg[:, idx] * w
 
 
+def inverse_dft_at_lags(bins: np.ndarray, lags: np.ndarray, n: int, scale: float = 1.0) -> np.ndarray:
+    """(2 * len(bins), len(lags)) float64 matrix M: for the one-sided spectrum values C_k at rfft `bins` of an
+    n-point signal (every other bin zero), stored as interleaved (re, im) pairs, C @ M is `scale` times
+    `numpy.fft.irfft(C, n)` at `lags` (lag -l at index n - l): scale * sum_k w_k / n (Re C_k cos(2 pi k l / n) -
+    Im C_k sin(2 pi k l / n)), w_k = 2 except 1 at DC and Nyquist (whose imaginary parts the inverse FFT ignores).
+    Evaluating a few lags this way costs a fraction of the whole inverse FFT."""
+    k = np.asarray(bins)
+    phase = 2.0 * np.pi * np.outer(k, lags) / n
+    edge = (k == 0) | (2 * k == n)
+    w = np.where(edge, 1.0, 2.0)[:, None] / n * scale
+    m = np.empty((2 * len(k), len(lags)))
+    m[0::2] = w * np.cos(phase)
+    m[1::2] = np.where(edge[:, None], 0.0, -w * np.sin(phase))
+    return m
+
+
 @functools.lru_cache(maxsize=8)
 def _lag_idft(n_fft: int, n_bins: int, max_lag: int) -> np.ndarray:
-    """(2 * n_bins, 2 * max_lag + 1) float32 matrix M: for a one-sided spectrum C (n_bins of n_fft // 2 + 1, the rest
-    zero) stored as interleaved (re, im) pairs, C @ M is `numpy.fft.irfft(C, n_fft)` at lags -max_lag..max_lag
-    (lag -l at index n_fft - l): sum_k w_k / n_fft (Re C_k cos(2 pi k l / n_fft) - Im C_k sin(2 pi k l / n_fft)),
-    w_k = 2 except 1 at DC and Nyquist (whose imaginary parts the inverse FFT ignores). Evaluating 25 of 1024 lags
-    this way costs a fraction of the whole inverse FFT; the values agree with it within float32 rounding."""
-    k = np.arange(n_bins)[:, None]
-    lags = np.arange(-max_lag, max_lag + 1)[None, :]
-    phase = 2.0 * np.pi * k * lags / n_fft
-    edge = (k == 0) | (2 * k == n_fft)
-    w = np.where(edge, 1.0, 2.0) / n_fft
-    m = np.empty((2 * n_bins, 2 * max_lag + 1))
-    m[0::2] = w * np.cos(phase)
-    m[1::2] = np.where(edge, 0.0, -w * np.sin(phase))
-    m = m.astype(np.float32)
+    """`inverse_dft_at_lags` of the first n_bins bins at lags -max_lag..max_lag, float32 (read-only); its values
+    agree with the full inverse FFT within float32 rounding."""
+    m = inverse_dft_at_lags(np.arange(n_bins), np.arange(-max_lag, max_lag + 1), n_fft).astype(np.float32)
     m.flags.writeable = False
     return m
 
