@@ -22,6 +22,7 @@ import numpy as np
 
 from recovery.context import RecoveryContext, Sighting
 from recovery.errors import GraspFailed, IKFailed, TargetUnreachable
+from recovery.moves import first_solved
 from recovery.reachability import grasp_height_m
 
 
@@ -86,22 +87,25 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
     """
     cfg = ctx.config
     q_now = ctx.driver.joint_state().positions_rad
-    last = None
     tilts = cfg.tilts_rad()
-    for k, tilt in enumerate(tilts):
+    candidates = []                                          # (tilt, grasp height, yaw), in the order tried
+    for tilt in tilts:
         z = grasp_height_m(ctx.driver.robot, ctx.rest_height_m, cfg.grasp_clearance_m, tilt)
         order = yaws if tilt == 0.0 else sorted(yaws, key=lambda y: -_across(y, xy))
-        for yaw in order:
-            diagnose = k == len(tilts) - 1 and yaw == order[-1]      # only the last failure's reason is reported
-            try:
-                q_pre, q_grasp, q_lift = ctx.kinematics.solve_grasp_chain(
-                    xy, (z + cfg.approach_height_m, z, z + cfg.lift_height_m), yaw, tilt, q_now, diagnose)
-                return yaw, float(tilt), z, q_pre, q_grasp, q_lift
-            except IKFailed as exc:
-                last = exc
-    raise TargetUnreachable("out_of_reach", f"no grasp at ({xy[0]:.3f}, {xy[1]:.3f}) m for any of the yaws "
-                                            f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg leaning at most "
-                                            f"{np.degrees(max(map(abs, tilts))):.0f} deg: {last}")
+        candidates += [(tilt, z, yaw) for yaw in order]
+
+    def solve(candidate, diagnose: bool):
+        tilt, z, yaw = candidate
+        return ctx.kinematics.solve_grasp_chain(xy, (z + cfg.approach_height_m, z, z + cfg.lift_height_m), yaw, tilt,
+                                                q_now, diagnose)
+
+    try:
+        (tilt, z, yaw), (q_pre, q_grasp, q_lift) = first_solved(candidates, solve)
+    except IKFailed as last:
+        raise TargetUnreachable("out_of_reach", f"no grasp at ({xy[0]:.3f}, {xy[1]:.3f}) m for any of the yaws "
+                                                f"{[round(float(np.degrees(y)), 1) for y in yaws]} deg leaning at "
+                                                f"most {np.degrees(max(map(abs, tilts))):.0f} deg: {last}") from None
+    return yaw, float(tilt), z, q_pre, q_grasp, q_lift
 
 
 VERIFY_SAMPLES = 6

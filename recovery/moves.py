@@ -10,14 +10,36 @@ Everything arm-specific comes from the robot description.
 """
 from __future__ import annotations
 
+from typing import Any, Callable, Sequence
+
 import numpy as np
 
 from recovery.driver import ArmDriver, ExecutionResult
-from recovery.errors import DriverError
+from recovery.errors import DriverError, IKFailed
 from recovery.events import EventLog
 from recovery.motion import MotionPlanner
 from robots.description import RobotDescription
 from robots.kinematics import arm_kinematics, yaw_of_downward_frame
+
+
+def first_solved(candidates: Sequence, solve: Callable[[Any, bool], Any]) -> tuple[Any, Any]:
+    """(candidate, answer) for the first of `candidates` that `solve(candidate, diagnose)` answers without IKFailed.
+
+    `diagnose` is True for the last candidate only: an earlier failure is followed by another try, so finding out why
+    it failed (`recovery.ik`'s second search) would be wasted.
+
+    Raises:
+        IKFailed: every candidate failed (the last one's failure), or there is none ("invalid_target").
+    """
+    last = None
+    for k, candidate in enumerate(candidates):
+        try:
+            return candidate, solve(candidate, k == len(candidates) - 1)
+        except IKFailed as exc:
+            last = exc
+    if last is None:
+        raise IKFailed("invalid_target", "no pose to try")
+    raise last
 
 
 class Kinematics:
@@ -56,19 +78,16 @@ class Kinematics:
         Raises:
             IKFailed: no tilt has a view pose (the reason and message are the most tilted one's).
         """
-        from recovery.errors import IKFailed
-
-        last = None
-        for k, tilt in enumerate(tilts_rad):
-            try:
-                return self.solve_view(xy_m, height_m, current_q=current_q, tilt_rad=tilt,
-                                       diagnose=k == len(tilts_rad) - 1), float(tilt)
-            except IKFailed as exc:
-                last = exc
-        if last is None:
+        tilts = list(tilts_rad)
+        if not tilts:
             raise IKFailed("invalid_target", "solve_view_tilts: no tilt to try")
-        raise IKFailed(last.reason, f"no view pose at tilts {[round(float(np.degrees(t))) for t in tilts_rad]} deg; "
-                                    f"the last: {last}")
+        try:
+            tilt, q = first_solved(tilts, lambda t, diagnose: self.solve_view(
+                xy_m, height_m, current_q=current_q, tilt_rad=t, diagnose=diagnose))
+        except IKFailed as last:
+            raise IKFailed(last.reason, f"no view pose at tilts {[round(float(np.degrees(t))) for t in tilts]} deg; "
+                                        f"the last: {last}") from None
+        return q, float(tilt)
 
     def solve_grasp(self, xyz_m, yaw_rad: float | None, current_q=None, tilt_rad: float = 0.0,
                     diagnose: bool = True) -> np.ndarray:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from recovery.errors import IKFailed, TargetUnreachable
+from recovery.moves import first_solved
 
 OFF_TABLE = "off_table"
 BASE_KEEPOUT = "base_keepout"
@@ -135,16 +136,12 @@ def _grasp_tilt(kinematics, p: np.ndarray, tilts, rest_height_m: float, config, 
     Raises:
         IKFailed: none has both poses (the most tilted one's failure).
     """
-    last = None
-    for k, tilt in enumerate(tilts):
+    def solve(tilt: float, diagnose: bool):
         z = grasp_height_m(kinematics.robot, rest_height_m, config.grasp_clearance_m, tilt)
-        diagnose = k == len(tilts) - 1
-        try:
-            kinematics.solve_grasp_chain(p, (z + config.approach_height_m, z), None, tilt, current_q, diagnose)
-            return float(tilt)
-        except IKFailed as exc:
-            last = exc
-    raise last
+        return kinematics.solve_grasp_chain(p, (z + config.approach_height_m, z), None, tilt, current_q, diagnose)
+
+    tilt, _ = first_solved(list(tilts), solve)
+    return float(tilt)
 
 
 def require_spot(xy_m, kinematics, table, config, rest_height_m: float, current_q=None) -> SpotCheck:
