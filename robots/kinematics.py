@@ -84,11 +84,6 @@ def tilt_towards(R_world_frame: np.ndarray, toward_xy, tilt_rad: float) -> np.nd
     return pin.exp3(k * float(tilt_rad)) @ np.asarray(R_world_frame, dtype=float)
 
 
-def tilt_of_frame(R_world_frame: np.ndarray) -> float:
-    """Angle (rad) between a frame's z axis and world -z: 0 for a frame looking straight down."""
-    return float(np.arccos(np.clip(-np.asarray(R_world_frame)[2, 2], -1.0, 1.0)))
-
-
 def yaw_of_downward_frame(R_world_frame: np.ndarray) -> float:
     """Yaw (rad) of a frame whose z axis points (about) down: the heading of its x axis in the world xy plane."""
     x = np.asarray(R_world_frame)[:, 0]
@@ -395,5 +390,5 @@ def forward_kinematics(robot: RobotDescription, q: np.ndarray, frame: str, finge
 
 __all__ = ["POSITION_TOL_M", "ANGLE_TOL_RAD", "KinematicsError", "IKSolution", "ArmKinematics", "arm_kinematics",
            "forward_kinematics", "look_down_camera_rotation", "top_down_grasp_rotation", "yaw_of_downward_frame",
-           "tilt_towards", "tilt_of_frame",
+           "tilt_towards",
            "wrap_near", "rotation_angle_rad"]
