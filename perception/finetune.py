@@ -1,15 +1,25 @@
-"""Fine-tune a trained network on a small new dataset with k-fold cross-validation (the paper's Table 2 protocol).
+"""Fine-tune trained models on a small new dataset with k-fold cross-validation (the paper's Table 2 protocol).
 
     python -m perception.finetune --data data/H --checkpoint checkpoints/multimodal.pt --folds 5 --report ft_H.json
+    python -m perception.finetune --data data/H --checkpoints checkpoints/ --folds 5 --report table2_H.json \
+        --markdown table2_H.md
 
 Every drop of the dataset is used (its split is ignored): the drops are shuffled with `--seed` into `--folds` folds;
-for each fold the checkpoint's model is evaluated on the fold as it is (zero-shot), then fine-tuned on the other folds
-with the paper's settings (Adam, lr 1e-5, batch 4, 3 epochs; the last epoch kept: there is no validation split) and
-evaluated on the fold again. Each drop is thus predicted once before and once after fine-tuning by a model that never
-trained on it. The report gives the end-location error (cm; mean, std, median) and the task success rate at the
-scenario's view height before and after, and a two-tailed paired t-test between them; as a yardstick, also for the
-zero-shot end points shifted by the other folds' mean residual (`shift_corrected`). `--out` also writes the model
-fine-tuned on all the drops. Exit status 2 with one line on stderr for a user error.
+for each fold the model is evaluated on the fold as it is (zero-shot), then adapted to the other folds and evaluated
+on the fold again. Each drop is thus predicted once before and once after adapting by a model that never trained on
+it. How a model adapts:
+- a network (multimodal, B2-B5) is fine-tuned with the paper's settings (Adam, lr 1e-5, batch 4, 3 epochs; the last
+  epoch kept: there is no validation split; `--lr`, `--epochs`, `--batch-size`, `--train-only` change them);
+- B6 boosts on: more trees fitted to its residuals on the other folds (`perception.models.b6.continue_boosting`;
+  `--b6-trees`, `--b6-learning-rate`);
+- B1 has no trained parameters: its "after" is its "before".
+
+`--checkpoint FILE` reports one model: the end-location error (cm; mean, std, median) and the task success rate at
+the scenario's view height before and after, a two-tailed paired t-test between them and, as a yardstick, the
+zero-shot end points shifted by the other folds' mean residual (`shift_corrected`); `--out` also writes the model
+adapted to all the drops. `--checkpoints DIR` does this for B1 and every checkpoint in the folder on the same folds
+(the paper's Table 2: its models fine-tuned) and adds each model's paired t-test against the multimodal model,
+before and after; `--markdown` writes that table. Exit status 2 with one line on stderr for a user error.
 """
 from __future__ import annotations
 
@@ -17,6 +27,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -37,28 +48,58 @@ def summarize_errors(err_cm: np.ndarray) -> dict:
             else 0.0, "tde_cm_median": float(np.median(err_cm)), "n": int(len(err_cm))}
 
 
-def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = True, log=print,
-                   train_only: tuple[str, ...] = ()) -> dict:
-    """Per-drop end points before and after fine-tuning, each from the fold that held the drop out.
+def cross_validate_with(n: int, folds: int, seed: int, zero_shot: Callable, adapt: Callable | None,
+                        truth_end_xy_m: np.ndarray, log=print) -> dict:
+    """The k-fold protocol, for any model: each drop predicted once as it is and once after adapting to the folds
+    that do not hold it.
+
+    Args:
+        zero_shot: test indices -> (k, 2) end points of the model as it is.
+        adapt: training indices -> a function of test indices -> (k, 2) end points of the model adapted to those
+            training drops; None for a model with nothing to adapt (its "after" is its "before").
+        truth_end_xy_m: (n, 2) true end points (m), for the per-fold log line.
 
     Returns:
         {"before_end_xy_m": (n, 2), "after_end_xy_m": (n, 2), "folds": [[indices]]}.
     """
-    n = len(data)
     before = np.full((n, 2), np.nan)
     after = np.full((n, 2), np.nan)
     parts = fold_indices(n, folds, seed)
     for k, test_idx in enumerate(parts):
         train_idx = np.setdiff1d(np.arange(n), test_idx)
-        held = data.subset(test_idx)
-        before[test_idx] = _ends(base, held)
-        model = fine_tune(base, data.subset(train_idx), recipe, train_only)
-        after[test_idx] = _ends(model, held)
-        e0 = 100 * np.linalg.norm(before[test_idx] - held.end_xy_m, axis=1).mean()
-        e1 = 100 * np.linalg.norm(after[test_idx] - held.end_xy_m, axis=1).mean()
-        log(f"fold {k + 1}/{folds}: {len(train_idx)} fine-tune / {len(test_idx)} held out drops: "
+        before[test_idx] = zero_shot(test_idx)
+        after[test_idx] = before[test_idx] if adapt is None else adapt(train_idx)(test_idx)
+        e0 = 100 * np.linalg.norm(before[test_idx] - truth_end_xy_m[test_idx], axis=1).mean()
+        e1 = 100 * np.linalg.norm(after[test_idx] - truth_end_xy_m[test_idx], axis=1).mean()
+        log(f"fold {k + 1}/{folds}: {len(train_idx)} adapt / {len(test_idx)} held out drops: "
             f"end error {e0:.2f} -> {e1:.2f} cm")
     return {"before_end_xy_m": before, "after_end_xy_m": after, "folds": [p.tolist() for p in parts]}
+
+
+def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = True, log=print,
+                   train_only: tuple[str, ...] = ()) -> dict:
+    """`cross_validate_with` for a network on its `TrainData`: fine-tuned with `recipe` (see `fine_tune`)."""
+    def adapt(train_idx):
+        model = fine_tune(base, data.subset(train_idx), recipe, train_only)
+        return lambda test_idx: _ends(model, data.subset(test_idx))
+
+    return cross_validate_with(len(data), folds, seed, lambda idx: _ends(base, data.subset(idx)), adapt,
+                               data.end_xy_m, log)
+
+
+def cross_validate_b6(base, design: tuple, folds: int, seed: int, boosting: dict | None = None, log=print) -> dict:
+    """`cross_validate_with` for B6 on a dataset's `b6.dataset_design` tuple: adapted by
+    `b6.continue_boosting` with `boosting` (None: `b6.CONTINUE_BOOSTING`)."""
+    from perception.models.b6 import continue_boosting
+
+    X, _, last, d, _, end = design
+
+    def adapt(train_idx):
+        model = continue_boosting(base, X[train_idx], last[train_idx], d[train_idx], end[train_idx], boosting, seed)
+        return lambda idx: model.predict_features(X[idx], last[idx], d[idx])
+
+    return cross_validate_with(len(X), folds, seed, lambda idx: base.predict_features(X[idx], last[idx], d[idx]),
+                               adapt, end, log)
 
 
 def shift_corrected(before_xy_m: np.ndarray, truth_xy_m: np.ndarray, folds: list) -> np.ndarray:
@@ -118,98 +159,254 @@ def _ends(model, data) -> np.ndarray:
     return model.decode(out, data.observed_px, data.calibration)[1]
 
 
+def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progress: bool, log=print) -> dict:
+    """One model's `cross_validate_with` result on an `ObservationDataset`, plus "adaptation" (how it adapted, in
+    words) and "recipe" (its settings).
+
+    Raises:
+        FineTuneError: a model of a kind that cannot be adapted, or `train_only` for a model that is not a network.
+    """
+    from perception.models.b1 import B1
+    from perception.models.b6 import B6, dataset_design
+    from perception.models.networks import NetworkModel
+    from perception.training import TrainData
+
+    if train_only and not isinstance(model, NetworkModel):
+        raise FineTuneError(f"--train-only applies to networks, not to {model.name}")
+    if isinstance(model, NetworkModel):
+        recipe = network_recipe(args)
+        cv = cross_validate(model, TrainData.load(ds, model, progress=progress), args.folds, recipe, args.seed,
+                            progress, log, train_only)
+        cv["adaptation"] = (f"fine-tuned (Adam, lr {recipe.lr:g}, {recipe.epochs} epochs, batch {recipe.batch_size}"
+                            f"{', ' + ', '.join(train_only) + ' only' if train_only else ''})")
+        cv["recipe"] = recipe.to_dict()
+    elif isinstance(model, B6):
+        boosting = b6_boosting(args)
+        cv = cross_validate_b6(model, dataset_design(ds, model.config, progress), args.folds, args.seed, boosting,
+                               log)
+        cv["adaptation"] = (f"boosted on ({boosting['max_iter']} trees per axis, learning rate "
+                            f"{boosting['learning_rate']:g})")
+        cv["recipe"] = boosting
+    elif isinstance(model, B1):
+        ends = np.stack([p.end_xy_m for p in model.predict_batch([ds.observation(i) for i in range(len(ds))],
+                                                                  ds.calibration)])
+        cv = cross_validate_with(len(ds), args.folds, args.seed, lambda idx: ends[idx], None, ds.end_xy_m(), log)
+        cv["adaptation"] = "none (no trained parameters)"
+        cv["recipe"] = None
+    else:
+        raise FineTuneError(f"a {model.name!r} model cannot be fine-tuned (networks, b6 and b1 can)")
+    return cv
+
+
+def network_recipe(args):
+    from perception.training import Recipe
+
+    return Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(), weight_decay=0.0,
+                  grad_clip=0.0, seed=args.seed)
+
+
+def b6_boosting(args) -> dict:
+    from perception.models.b6 import CONTINUE_BOOSTING
+
+    return dict(CONTINUE_BOOSTING, max_iter=args.b6_trees, learning_rate=args.b6_learning_rate)
+
+
+def adapted_model(model, ds, args, train_only: tuple[str, ...], progress: bool):
+    """The model adapted to every drop of `ds` (for `--out`)."""
+    from perception.models.b6 import B6, continue_boosting, dataset_design
+    from perception.models.networks import NetworkModel
+    from perception.training import TrainData
+
+    if isinstance(model, B6):
+        X, _, last, d, _, end = dataset_design(ds, model.config, progress)
+        return continue_boosting(model, X, last, d, end, b6_boosting(args), args.seed)
+    if not isinstance(model, NetworkModel):
+        raise FineTuneError(f"--out: a {model.name!r} model has nothing to adapt")
+    return fine_tune(model, TrainData.load(ds, model, progress=progress), network_recipe(args), train_only)
+
+
+def before_after(cv: dict, ds, height: float) -> dict:
+    """Per-drop errors (cm) and summaries (with task success at `height`) of the zero-shot, adapted and
+    shift-corrected end points; and the paired t-test between the first two."""
+    from perception.metrics import displacement_error_cm, paired_p_value, task_success
+
+    truth_xy = ds.end_xy_m()
+    truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
+    ends = {"zero_shot": cv["before_end_xy_m"], "fine_tuned": cv["after_end_xy_m"],
+            "shift_corrected": shift_corrected(cv["before_end_xy_m"], truth_xy, cv["folds"])}
+    errors = {k: displacement_error_cm(v, truth_xy) for k, v in ends.items()}
+    out = {"errors": errors}
+    for key, e in errors.items():
+        out[key] = dict(summarize_errors(e), task_success_rate=float(
+            np.mean(task_success(ends[key], truth_pos, ds.calibration, height))))
+    out["p_value_paired"] = paired_p_value(errors["zero_shot"], errors["fine_tuned"])
+    return out
+
+
+def table2(results: dict) -> dict:
+    """name -> report entry of every model (the `--checkpoints` report's "models"), with each model's paired t-test
+    against the multimodal model's errors, zero-shot against zero-shot and adapted against adapted."""
+    from perception.metrics import paired_p_value
+
+    ref = results.get(REFERENCE)
+    out = {}
+    for name, r in results.items():
+        p_vs = {key: (paired_p_value(r["errors"][key], ref["errors"][key]) if ref is not None and name != REFERENCE
+                      else None) for key in ("zero_shot", "fine_tuned")}
+        out[name] = {"adaptation": r["adaptation"], "recipe": r["recipe"], "zero_shot": r["zero_shot"],
+                     "fine_tuned": r["fine_tuned"], "shift_corrected": r["shift_corrected"],
+                     "p_value_paired": r["p_value_paired"], "p_value_vs_multimodal": p_vs}
+    return out
+
+
+def _p(p) -> str:
+    return "-" if p is None else (f"{p:.2e}" if p < 1e-3 else f"{p:.3f}")
+
+
+def table2_markdown(report: dict) -> str:
+    """The `--checkpoints` report as a markdown table (the paper's Table 2)."""
+    rows = [f"{report['dataset']}, all {report['n_drops']} drops, {report['folds']}-fold cross-validation (seed "
+            f"{report['seed']}): each drop predicted by a model that was not adapted to it. Task success with the "
+            f"wrist camera {report['view_height_m']:.2f} m above the table; p: two-tailed paired t-tests.", "",
+            "| model | adaptation | zero-shot TDE mean / median (cm) | adapted TDE mean / median (cm) | "
+            "task success before / after | p (after vs before) | p vs multimodal, before | "
+            "p vs multimodal, after |", "|---|---|---|---|---|---|---|---|"]
+    for name, m in report["models"].items():
+        z, f = m["zero_shot"], m["fine_tuned"]
+        rows.append(f"| {name} | {m['adaptation']} | {z['tde_cm_mean']:.2f} / {z['tde_cm_median']:.2f} | "
+                    f"{f['tde_cm_mean']:.2f} / {f['tde_cm_median']:.2f} | {100 * z['task_success_rate']:.1f} % / "
+                    f"{100 * f['task_success_rate']:.1f} % | {_p(m['p_value_paired'])} | "
+                    f"{_p(m['p_value_vs_multimodal']['zero_shot'])} | {_p(m['p_value_vs_multimodal']['fine_tuned'])} |")
+    return "\n".join(rows) + "\n"
+
+
+class FineTuneError(Exception):
+    """Bad input to the fine-tuning: arguments, models."""
+
+
+REFERENCE = "multimodal"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m perception.finetune", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, type=Path, help="dataset folder (every drop is used)")
-    p.add_argument("--checkpoint", required=True, type=Path, help="a trained network checkpoint")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--checkpoint", type=Path, help="one trained checkpoint (a network or b6)")
+    which.add_argument("--checkpoints", type=Path, help="a folder of checkpoints: B1 and every one of them (Table 2)")
+    p.add_argument("--models", nargs="+", default=None, help="with --checkpoints: only these (checkpoint stems, b1)")
     p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--lr", type=float, default=1e-5)
-    p.add_argument("--epochs", type=int, default=3)
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=1e-5, help="networks: Adam's learning rate (default 1e-5)")
+    p.add_argument("--epochs", type=int, default=3, help="networks: epochs (default 3)")
+    p.add_argument("--batch-size", type=int, default=4, help="networks: batch size (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="folds and training (default 0)")
     p.add_argument("--train-only", default="", metavar="PARTS",
-                   help="comma-separated parts of the network to fine-tune, the others frozen (multimodal: audio, "
-                        "track, localisation, fusion, decoder, or a module inside one such as decoder.mlp.5; "
-                        "default: all)")
+                   help="with --checkpoint of a network: comma-separated parts of it to fine-tune, the others "
+                        "frozen (multimodal: audio, track, localisation, fusion, decoder, or a module inside one such "
+                        "as decoder.mlp.5; default: all)")
+    p.add_argument("--b6-trees", type=int, default=None, help="B6: trees added per axis (default 50)")
+    p.add_argument("--b6-learning-rate", type=float, default=None,
+                   help="B6: learning rate of the added trees (default 0.05, the fitted model's)")
     p.add_argument("--report", type=Path, default=None, help="write the results as JSON")
-    p.add_argument("--out", type=Path, default=None, help="also write the model fine-tuned on all drops")
+    p.add_argument("--markdown", type=Path, default=None, help="with --checkpoints: write the table as markdown")
+    p.add_argument("--out", type=Path, default=None, help="with --checkpoint: also write the model adapted to all "
+                                                          "drops")
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
+def _check_args(args) -> None:
+    from perception.models.b6 import CONTINUE_BOOSTING
+
+    if args.folds < 2:
+        raise FineTuneError(f"--folds must be at least 2, got {args.folds}")
+    if not (args.lr > 0 and np.isfinite(args.lr)):
+        raise FineTuneError(f"--lr must be a positive number, got {args.lr}")
+    if args.epochs < 1 or args.batch_size < 2:
+        raise FineTuneError(f"--epochs must be >= 1 and --batch-size >= 2, got {args.epochs}, {args.batch_size}")
+    args.b6_trees = CONTINUE_BOOSTING["max_iter"] if args.b6_trees is None else args.b6_trees
+    args.b6_learning_rate = (CONTINUE_BOOSTING["learning_rate"] if args.b6_learning_rate is None
+                             else args.b6_learning_rate)
+    if args.b6_trees < 1:
+        raise FineTuneError(f"--b6-trees must be at least 1, got {args.b6_trees}")
+    if not (0 < args.b6_learning_rate <= 1):
+        raise FineTuneError(f"--b6-learning-rate must be in (0, 1], got {args.b6_learning_rate}")
+    if args.checkpoints is not None:
+        for flag, value in (("--train-only", args.train_only), ("--out", args.out)):
+            if value:
+                raise FineTuneError(f"{flag} goes with --checkpoint (one model), not with --checkpoints")
+    elif args.models or args.markdown:
+        raise FineTuneError("--models and --markdown go with --checkpoints (a folder), not with --checkpoint")
+    if not args.data.is_dir():
+        raise FineTuneError(f"--data {args.data}: no such dataset folder")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.folds < 2:
-        return _error(f"--folds must be at least 2, got {args.folds}")
-    if not (args.lr > 0 and np.isfinite(args.lr)):
-        return _error(f"--lr must be a positive number, got {args.lr}")
-    if args.epochs < 1 or args.batch_size < 2:
-        return _error(f"--epochs must be >= 1 and --batch-size >= 2, got {args.epochs}, {args.batch_size}")
-    if not args.data.is_dir():
-        return _error(f"--data {args.data}: no such dataset folder")
-    from scipy import stats
-
     from perception.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from perception.dataset_format import DatasetError
     from perception.errors import PerceptionError
-    from perception.metrics import task_success
-    from perception.models.networks import NetworkModel
+    from perception.evaluate import find_checkpoints, load_models
     from perception.observation import ObservationDataset
-    from perception.training import Recipe, TrainData
     from sim.scenario import scenario_from_dict
 
+    progress = not args.no_progress
     try:
-        base = load_checkpoint(args.checkpoint)
-        if not isinstance(base, NetworkModel):
-            return _error(f"--checkpoint {args.checkpoint}: a {base.name!r} model; fine-tuning needs a network "
-                          "(multimodal, b2, b3, b4, b5)")
+        _check_args(args)
+        if args.checkpoint is not None:
+            models = {args.checkpoint.stem: load_checkpoint(args.checkpoint)}
+        else:
+            models = load_models(find_checkpoints(args.checkpoints), args.models)
         ds = ObservationDataset(args.data, None)
         if len(ds) < args.folds:
-            return _error(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
+            raise FineTuneError(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
         train_only = tuple(part for part in args.train_only.split(",") if part)
-        unknown = [part for part in train_only if not is_module_path(base, part)]
-        if unknown:
-            return _error(f"--train-only: {unknown[0]!r} is not a module of the {base.name} network; its parts are "
-                          f"{', '.join(trainable_parts(base))} (or a module inside one, e.g. decoder.mlp.5)")
-        data = TrainData.load(ds, base, progress=not args.no_progress)
-        recipe = Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(),
-                        weight_decay=0.0, grad_clip=0.0, seed=args.seed)
-        print(f"{base.describe()} from {args.checkpoint}: {len(ds)} drops of {args.data}, {args.folds}-fold "
-              f"cross-validation, lr {args.lr:g}, {args.epochs} epochs, batch {args.batch_size}, training "
-              f"{', '.join(train_only) if train_only else 'every part'}")
-        cv = cross_validate(base, data, args.folds, recipe, args.seed, progress=not args.no_progress,
-                            train_only=train_only)
-        err0 = 100 * np.linalg.norm(cv["before_end_xy_m"] - data.end_xy_m, axis=1)
-        err1 = 100 * np.linalg.norm(cv["after_end_xy_m"] - data.end_xy_m, axis=1)
-        shifted = shift_corrected(cv["before_end_xy_m"], data.end_xy_m, cv["folds"])
-        err_shift = 100 * np.linalg.norm(shifted - data.end_xy_m, axis=1)
-        report = {"dataset": str(args.data), "checkpoint": str(args.checkpoint), "model": base.name,
-                  "folds": args.folds, "recipe": recipe.to_dict(), "train_only": list(train_only),
-                  "zero_shot": summarize_errors(err0),
-                  "fine_tuned": summarize_errors(err1),
-                  "shift_corrected": summarize_errors(err_shift),
-                  "p_value_paired": float(stats.ttest_rel(err0, err1).pvalue) if len(err0) > 1 else None}
+        if train_only:
+            base = next(iter(models.values()))
+            unknown = [part for part in train_only if not is_module_path(base, part)] if hasattr(base, "net") else []
+            if unknown:
+                raise FineTuneError(f"--train-only: {unknown[0]!r} is not a module of the {base.name} network; its "
+                                    f"parts are {', '.join(trainable_parts(base))} (or a module inside one, e.g. "
+                                    "decoder.mlp.5)")
         height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
-        truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
-        for key, ends in (("zero_shot", cv["before_end_xy_m"]), ("fine_tuned", cv["after_end_xy_m"]),
-                          ("shift_corrected", shifted)):
-            report[key]["task_success_rate"] = float(np.mean(task_success(ends, truth_pos, ds.calibration, height)))
-        report["view_height_m"] = height
-        print(f"end error (cm): zero-shot {report['zero_shot']['tde_cm_mean']:.2f} "
-              f"(median {report['zero_shot']['tde_cm_median']:.2f}), fine-tuned "
-              f"{report['fine_tuned']['tde_cm_mean']:.2f} (median {report['fine_tuned']['tde_cm_median']:.2f}); "
-              f"paired t-test p = {report['p_value_paired']:.3g}; for comparison, the zero-shot end points shifted "
-              f"by the other folds' mean residual: {report['shift_corrected']['tde_cm_mean']:.2f}")
+        results = {}
+        for name, model in models.items():
+            print(f"{name}: {model.describe()}: {len(ds)} drops of {args.data}, {args.folds}-fold cross-validation")
+            cv = adapt_and_cross_validate(model, ds, args, train_only, progress)
+            results[name] = dict(before_after(cv, ds, height), adaptation=cv["adaptation"], recipe=cv["recipe"],
+                                 folds=cv["folds"])
+            r = results[name]
+            print(f"{name}: {r['adaptation']}: end error (cm) zero-shot {r['zero_shot']['tde_cm_mean']:.2f} "
+                  f"(median {r['zero_shot']['tde_cm_median']:.2f}), after {r['fine_tuned']['tde_cm_mean']:.2f} "
+                  f"(median {r['fine_tuned']['tde_cm_median']:.2f}); paired t-test p = {_p(r['p_value_paired'])}; "
+                  f"for comparison, the zero-shot end points shifted by the other folds' mean residual: "
+                  f"{r['shift_corrected']['tde_cm_mean']:.2f}")
+        common = {"dataset": str(args.data), "folds": args.folds, "seed": args.seed, "view_height_m": height}
+        if args.checkpoint is not None:
+            name, model = next(iter(models.items()))
+            r = results[name]
+            report = dict(common, checkpoint=str(args.checkpoint), model=model.name, adaptation=r["adaptation"],
+                          recipe=r["recipe"], train_only=list(train_only), zero_shot=r["zero_shot"],
+                          fine_tuned=r["fine_tuned"], shift_corrected=r["shift_corrected"],
+                          p_value_paired=r["p_value_paired"])
+        else:
+            report = dict(common, checkpoints=str(args.checkpoints), n_drops=len(ds), models=table2(results))
+            table = table2_markdown(report)
+            print(table, end="")
+            if args.markdown:
+                args.markdown.parent.mkdir(parents=True, exist_ok=True)
+                args.markdown.write_text(table)
         if args.report:
             args.report.parent.mkdir(parents=True, exist_ok=True)
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            model = fine_tune(base, data, recipe, train_only)
+            base = next(iter(models.values()))
+            model = adapted_model(base, ds, args, train_only, progress)
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
-                                                  fine_tune_recipe=recipe.to_dict(), fine_tuned_parts=list(train_only)))
+                                                  fine_tune_recipe=results[args.checkpoint.stem]["recipe"],
+                                                  fine_tuned_parts=list(train_only)))
             print(f"wrote {args.out}")
-    except (CheckpointError, DatasetError, PerceptionError) as exc:
+    except (FineTuneError, CheckpointError, DatasetError, PerceptionError) as exc:
         return _error(str(exc))
     except OSError as exc:
         return _error(f"{exc.filename or ''}: {exc.strerror or exc}")
