@@ -235,7 +235,7 @@ def before_after(cv: dict, ds, height: float) -> dict:
     ends = {"zero_shot": cv["before_end_xy_m"], "fine_tuned": cv["after_end_xy_m"],
             "shift_corrected": shift_corrected(cv["before_end_xy_m"], truth_xy, cv["folds"])}
     errors = {k: displacement_error_cm(v, truth_xy) for k, v in ends.items()}
-    out = {"errors": errors}
+    out = {"errors": errors, "ends": ends}
     for key, e in errors.items():
         out[key] = dict(summarize_errors(e), task_success_rate=float(
             np.mean(task_success(ends[key], truth_pos, ds.calibration, height))))
@@ -245,7 +245,8 @@ def before_after(cv: dict, ds, height: float) -> dict:
 
 def table2(results: dict) -> dict:
     """name -> report entry of every model (the `--checkpoints` report's "models"), with each model's paired t-test
-    against the multimodal model's errors, zero-shot against zero-shot and adapted against adapted."""
+    against the multimodal model's errors, zero-shot against zero-shot and adapted against adapted, and its per-drop
+    end points (m, in the report's drop order) before and after."""
     from perception.metrics import paired_p_value
 
     ref = results.get(REFERENCE)
@@ -255,7 +256,8 @@ def table2(results: dict) -> dict:
                       else None) for key in ("zero_shot", "fine_tuned")}
         out[name] = {"adaptation": r["adaptation"], "recipe": r["recipe"], "zero_shot": r["zero_shot"],
                      "fine_tuned": r["fine_tuned"], "shift_corrected": r["shift_corrected"],
-                     "p_value_paired": r["p_value_paired"], "p_value_vs_multimodal": p_vs}
+                     "p_value_paired": r["p_value_paired"], "p_value_vs_multimodal": p_vs,
+                     "end_xy_m": {key: np.round(r["ends"][key], 6).tolist() for key in ("zero_shot", "fine_tuned")}}
     return out
 
 
@@ -389,7 +391,9 @@ def main(argv: list[str] | None = None) -> int:
                           fine_tuned=r["fine_tuned"], shift_corrected=r["shift_corrected"],
                           p_value_paired=r["p_value_paired"])
         else:
-            report = dict(common, checkpoints=str(args.checkpoints), n_drops=len(ds), models=table2(results))
+            report = dict(common, checkpoints=str(args.checkpoints), n_drops=len(ds),
+                          seeds=[int(x) for x in ds.seeds], fold_indices=next(iter(results.values()))["folds"],
+                          true_end_xy_m=np.round(ds.end_xy_m(), 6).tolist(), models=table2(results))
             table = table2_markdown(report)
             print(table, end="")
             if args.markdown:

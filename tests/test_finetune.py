@@ -99,6 +99,12 @@ def test_table2_mode_adapts_every_model_on_the_same_folds(tiny_dataset, tiny_che
         if name != "multimodal":
             assert m["p_value_vs_multimodal"]["zero_shot"] == pytest.approx(ev[name]["p_value_vs_multimodal"],
                                                                              rel=1e-6)
+    truth = np.array(rep["true_end_xy_m"])
+    assert sorted(i for fold in rep["fold_indices"] for i in fold) == list(range(10)) and len(rep["seeds"]) == 10
+    for m in rep["models"].values():                    # the per-drop end points behind each summary
+        for key in ("zero_shot", "fine_tuned"):
+            err = 100 * np.linalg.norm(np.array(m["end_xy_m"][key]) - truth, axis=1)
+            assert err.mean() == pytest.approx(m[key]["tde_cm_mean"], abs=1e-3)
     b1 = rep["models"]["b1"]
     assert b1["fine_tuned"] == b1["zero_shot"] and b1["p_value_paired"] is None and b1["recipe"] is None
     for name in ("multimodal", "b3", "b6"):

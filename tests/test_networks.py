@@ -362,3 +362,34 @@ def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset
     after = tuned.net.state_dict()
     assert {name for name in before if not torch.equal(before[name], after[name])} == \
         {"decoder.mlp.5.weight", "decoder.mlp.5.bias"}
+
+
+def test_localisation_input_encodes_each_feature_piecewise_linearly_between_training_quantiles():
+    from perception.models.networks import LocalisationInput
+
+    F = LocalisationInput.N_FEATURES
+    X = np.tile(np.arange(9.0)[:, None], (1, F))        # each feature 0..8: quartile edges 0, 2, 4, 6, 8
+    X[:, 1] = 5.0                                         # a constant feature: every interval empty
+    X[0, 2] = np.nan                                      # a missing value
+    enc = LocalisationInput(bins=4)
+    enc.fit(X, [f"f{k}" for k in range(F)])
+    np.testing.assert_array_equal(enc.edges[0], [0, 2, 4, 6, 8])
+    test = np.full((4, F), 3.0)
+    test[:, 0] = [-1.0, 3.0, 6.0, 9.5]                    # below, inside the 2nd interval, on an edge, above
+    test[0, 2] = np.nan
+    Z = enc.standardise(test)
+    assert Z.shape == (4, 6 * F) and enc.n_inputs == 6 * F
+    ramps = Z[:, 2 * F:].reshape(4, F, 4)
+    np.testing.assert_allclose(ramps[:, 0], [[0, 0, 0, 0], [1, 0.5, 0, 0], [1, 1, 1, 0], [1, 1, 1, 1]])
+    np.testing.assert_array_equal(ramps[:, 1], np.zeros((4, 4)))   # 3 < 5: below the step of the constant feature
+    np.testing.assert_array_equal(ramps[0, 2], np.zeros(4))        # missing: no encoding, and its flag is set
+    assert Z[0, F + 2] == 1.0 and Z[0, 2] == 0.0
+    np.testing.assert_allclose(Z[1, 0], (3.0 - 4.0) / np.std(np.arange(9.0)), rtol=1e-6)   # the z-score is kept
+    # a round trip keeps the encoding; a model saved before the encoding existed reads back without it
+    again = LocalisationInput.from_dict(enc.to_dict())
+    np.testing.assert_array_equal(again.standardise(test), Z)
+    old = {k: v for k, v in enc.to_dict().items() if k not in ("bins", "edges")}
+    assert LocalisationInput.from_dict(old).bins == 0 and LocalisationInput.from_dict(old).n_inputs == 2 * F
+    assert LocalisationInput.from_dict(None).bins == LocalisationInput.DEFAULT_BINS
+    with pytest.raises(ValueError, match="not fitted"):
+        LocalisationInput(bins=4, mean=enc.mean, std=enc.std).standardise(test)

@@ -27,7 +27,8 @@ train split, see `DEFAULT_SEARCH_RESULT`), `search` (run that randomised cross-v
 data first; slow: minutes), `tiny` (few trees, for tests).
 
 Checkpoint state (`B6.state()`): `config` (dict), `feature_names` (list), `sklearn_version` (str) and `estimators`:
-**a pickle (bytes) of the fitted scikit-learn objects** (a list of one `HistGradientBoostingRegressor` per output).
+**a pickle (bytes) of the fitted scikit-learn objects** (a list of one `HistGradientBoostingRegressor` per output;
+after `continue_boosting`, one `AdditiveRegressor` of such regressors per output).
 `torch.load(weights_only=True)` reads the checkpoint file without unpickling anything; `B6.from_state` then unpickles
 those bytes with the standard `pickle` module, which runs code from the file: load B6 checkpoints only from sources
 you trust (as for any scikit-learn model file), and with a matching scikit-learn version (a mismatch is refused).

@@ -42,27 +42,39 @@ class LocalisationInput:
 
     The same per-drop features as B6's (`perception.models.b6.design_matrix`: impact bearings from GCC-PHAT
     plane-wave fits, their triangulation with the track line, impact timing and levels, track kinematics), computed
-    from the Observation and the Calibration only, standardised with the training split's mean and standard
-    deviation; a missing value (e.g. no well-localised impact) becomes 0 plus a missing-indicator input.
+    from the Observation and the Calibration only. Each feature enters as its z-score (the training split's mean and
+    standard deviation, clipped to +-6), a missing-value flag (a missing value, e.g. no well-localised impact, has
+    z-score 0) and, with `bins`, its piecewise-linear encoding (Gorishniy, Rubachev and Babenko, "On Embeddings for
+    Numerical Features in Tabular Deep Learning", NeurIPS 2022): `bins` numbers, one per interval between the
+    training split's quantiles, each rising from 0 to 1 across its interval (a step where the interval is empty;
+    0 for a missing value). That encoding lets the MLP place thresholds where the data are dense, as trees do.
 
     Args:
         b6_config: `perception.models.b6.B6Config.to_dict()` (the localiser settings).
         names: feature names. mean, std: (F,) training statistics (None until `fit`).
+        bins: intervals of the piecewise-linear encoding (0: none, as the models trained before it).
+        edges: (F, bins + 1) training quantiles (None until `fit`).
     """
 
-    def __init__(self, b6_config: dict | None = None, names=None, mean=None, std=None):
+    N_FEATURES = 75    # len(b6 design-matrix features); checked in `fit`
+    DEFAULT_BINS = 16
+
+    def __init__(self, b6_config: dict | None = None, names=None, mean=None, std=None, bins: int = DEFAULT_BINS,
+                 edges=None):
         from perception.models import b6
 
         self.config = b6.B6Config.from_dict(b6_config) if b6_config else b6.B6Config()
         self.names = list(names) if names is not None else None
         self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
         self.std = None if std is None else np.asarray(std, dtype=np.float64)
-
-    N_FEATURES = 75    # len(b6 design-matrix features); checked in `fit`
+        if int(bins) != bins or bins < 0:
+            raise ValueError(f"bins must be a whole number >= 0, got {bins!r}")
+        self.bins = int(bins)
+        self.edges = None if edges is None else np.asarray(edges, dtype=np.float64).reshape(-1, self.bins + 1)
 
     @property
     def n_inputs(self) -> int:
-        return 2 * (len(self.names) if self.names is not None else self.N_FEATURES)
+        return (2 + self.bins) * (len(self.names) if self.names is not None else self.N_FEATURES)
 
     def impacts(self, observation: Observation, clip: HighpassedClip | None = None) -> np.ndarray:
         from perception.models import b6
@@ -78,6 +90,7 @@ class LocalisationInput:
         return X
 
     def fit(self, X: np.ndarray, names: list[str]) -> None:
+        """Fit the input statistics on the training split's (n, F) features (NaN: missing)."""
         if X.shape[1] != self.N_FEATURES:
             raise ValueError(f"{X.shape[1]} localisation features, the network is built for {self.N_FEATURES}")
         self.names = list(names)
@@ -85,24 +98,50 @@ class LocalisationInput:
         self.std = np.nanstd(X, axis=0)
         self.mean[~np.isfinite(self.mean)] = 0.0
         self.std[~(self.std > 1e-12)] = 1.0
+        if self.bins:
+            q = np.linspace(0.0, 1.0, self.bins + 1)
+            self.edges = np.stack([np.quantile(col[np.isfinite(col)], q) if np.isfinite(col).any()
+                                   else np.zeros(self.bins + 1) for col in np.asarray(X, dtype=np.float64).T])
 
     def standardise(self, X: np.ndarray) -> np.ndarray:
-        if self.mean is None:
+        """(n, F) raw features -> (n, (2 + bins) F) network input: z-scores, missing flags, encodings (float32)."""
+        if self.mean is None or (self.bins and self.edges is None):
             raise ValueError("localisation statistics not fitted (LocalisationInput.fit)")
-        z = (np.asarray(X, dtype=np.float64) - self.mean) / self.std
+        X = np.asarray(X, dtype=np.float64)
+        z = (X - self.mean) / self.std
         missing = ~np.isfinite(z)
         z[missing] = 0.0
-        return np.concatenate([np.clip(z, -6.0, 6.0), missing], axis=1).astype(np.float32)
+        parts = [np.clip(z, -6.0, 6.0), missing]
+        if self.bins:
+            lo, hi = self.edges[None, :, :-1], self.edges[None, :, 1:]          # (1, F, bins)
+            width = hi - lo
+            x = np.where(np.isfinite(X), X, -np.inf)[:, :, None]             # missing: below every interval
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ramp = np.where(width > 0, np.clip((x - lo) / np.where(width > 0, width, 1.0), 0.0, 1.0),
+                                (x >= hi).astype(np.float64))
+            parts.append(ramp.reshape(len(X), -1))
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def same_statistics(self, other: "LocalisationInput") -> bool:
+        """Whether two inputs were fitted to the same training data (for an ensemble)."""
+        return (self.bins == other.bins and np.array_equal(self.mean, other.mean)
+                and (self.edges is None) == (other.edges is None)
+                and (self.edges is None or np.array_equal(self.edges, other.edges)))
 
     def to_dict(self) -> dict:
         return {"b6_config": self.config.to_dict(), "names": self.names,
                 "mean": None if self.mean is None else self.mean.tolist(),
-                "std": None if self.std is None else self.std.tolist()}
+                "std": None if self.std is None else self.std.tolist(), "bins": self.bins,
+                "edges": None if self.edges is None else self.edges.tolist()}
 
     @classmethod
     def from_dict(cls, data: dict | None) -> "LocalisationInput":
-        data = data or {}
-        return cls(data.get("b6_config"), data.get("names"), data.get("mean"), data.get("std"))
+        """From `to_dict()`; None: a fresh input with the default encoding. A dict without "bins" is a model
+        trained before the piecewise-linear encoding existed: no encoding."""
+        if data is None:
+            return cls()
+        return cls(data.get("b6_config"), data.get("names"), data.get("mean"), data.get("std"), data.get("bins", 0),
+                   data.get("edges"))
 
 
 class NetworkModel(EndPointModel):
@@ -334,7 +373,7 @@ class NetworkModel(EndPointModel):
         for m in models[1:]:
             if type(m) is not type(first) or m.config != first.config or not np.allclose(m.ref_xy, first.ref_xy) \
                     or (m.localisation is None) != (first.localisation is None) or \
-                    (m.localisation is not None and not np.array_equal(m.localisation.mean, first.localisation.mean)):
+                    (m.localisation is not None and not m.localisation.same_statistics(first.localisation)):
                 raise ValueError("ensemble members must share model, configuration, reference point and input "
                                  "statistics (train them on the same dataset)")
         sds = [m.net.state_dict() for m in models[1:]]
