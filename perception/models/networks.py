@@ -46,8 +46,10 @@ class LocalisationInput:
     standard deviation, clipped to +-6), a missing-value flag (a missing value, e.g. no well-localised impact, has
     z-score 0) and, with `bins`, its piecewise-linear encoding (Gorishniy, Rubachev and Babenko, "On Embeddings for
     Numerical Features in Tabular Deep Learning", NeurIPS 2022): `bins` numbers, one per interval between the
-    training split's quantiles, each rising from 0 to 1 across its interval (a step where the interval is empty;
-    0 for a missing value). That encoding lets the MLP place thresholds where the data are dense, as trees do.
+    training split's quantiles, each rising from 0 to 1 across its interval (0 for a missing value). An interval is
+    empty where a value repeats (a count, a clipped range): there it is 1 above the value, so that it tells what the
+    interval below it does not (that one is already 1 at the value). That encoding lets the MLP place thresholds where
+    the data are dense, as trees do.
 
     Args:
         b6_config: `perception.models.b6.B6Config.to_dict()` (the localiser settings).
@@ -118,7 +120,7 @@ class LocalisationInput:
             x = np.where(np.isfinite(X), X, -np.inf)[:, :, None]             # missing: below every interval
             with np.errstate(invalid="ignore", divide="ignore"):
                 ramp = np.where(width > 0, np.clip((x - lo) / np.where(width > 0, width, 1.0), 0.0, 1.0),
-                                (x >= hi).astype(np.float64))
+                                (x > hi).astype(np.float64))
             parts.append(ramp.reshape(len(X), -1))
         return np.concatenate(parts, axis=1).astype(np.float32)
 
