@@ -32,6 +32,13 @@ from typing import Callable
 import numpy as np
 
 
+class FineTuneError(Exception):
+    """Bad input to the fine-tuning: arguments, models."""
+
+
+REFERENCE = "multimodal"     # the model the others are t-tested against
+
+
 def _error(msg: str) -> int:
     print(f"error: {msg}", file=sys.stderr)
     return 2
@@ -280,13 +287,6 @@ def table2_markdown(report: dict) -> str:
                     f"{100 * f['task_success_rate']:.1f} % | {_p(m['p_value_paired'])} | "
                     f"{_p(m['p_value_vs_multimodal']['zero_shot'])} | {_p(m['p_value_vs_multimodal']['fine_tuned'])} |")
     return "\n".join(rows) + "\n"
-
-
-class FineTuneError(Exception):
-    """Bad input to the fine-tuning: arguments, models."""
-
-
-REFERENCE = "multimodal"
 
 
 def build_parser() -> argparse.ArgumentParser:

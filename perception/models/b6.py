@@ -425,51 +425,6 @@ class B6(EndPointModel):
 
 
 # --- fitting --------------------------------------------------------------------------------------------------------
-# --- adapting to a new dataset ----------------------------------------------------------------------------------------
-CONTINUE_BOOSTING: dict[str, Any] = {"learning_rate": 0.05, "max_iter": 50, "max_leaf_nodes": 7, "min_samples_leaf": 5,
-                                     "l2_regularization": 0.1, "max_features": 0.5}
-"""Default trees added by `continue_boosting` (fixed before any H or T result was seen): the base model's learning
-rate, a tenth of its trees, and leaves small enough for a hundred drops."""
-
-
-class AdditiveRegressor:
-    """The sum of fitted regressors' predictions: a boosted model and the trees boosted on after it (pickled in a
-    B6 checkpoint like any scikit-learn regressor)."""
-
-    def __init__(self, parts: list):
-        self.parts = list(parts)
-
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        return np.sum([p.predict(X) for p in self.parts], axis=0)
-
-
-def continue_boosting(model: B6, X: np.ndarray, last_xy: np.ndarray, direction: np.ndarray, end_xy: np.ndarray,
-                      params: dict | None = None, seed: int = 0) -> B6:
-    """B6 adapted to new drops the way boosting adapts: more trees fitted to the model's residuals on them.
-
-    The fitted trees are kept as they are (no forgetting); the new ones (`params`, default `CONTINUE_BOOSTING`) see
-    only the new drops. scikit-learn's `warm_start` cannot do this: refitting on other data re-bins the features
-    under the old trees' bin thresholds.
-
-    Args:
-        X: (n, F) design matrix of the new drops (`design_matrix` with `model.config`); last_xy, direction, end_xy:
-            (n, 2) their last observed table point, track direction and true end point (m).
-
-    Returns:
-        A new B6 whose regressors are `AdditiveRegressor`s (the old ones plus the new trees).
-    """
-    params = dict(CONTINUE_BOOSTING if params is None else params)
-    target = to_target(end_xy - last_xy, direction, model.config.target_frame)
-    with thread_pools().limit(limits=1):
-        fitted = np.column_stack([e.predict(X) for e in model.estimators])
-    extra = fit_regressors(X, target - fitted, params, seed)
-    estimators = [AdditiveRegressor((e.parts if isinstance(e, AdditiveRegressor) else [e]) + [x])
-                  for e, x in zip(model.estimators, extra)]
-    out = B6(model.config, estimators, model.feature_names)
-    out.training = dict(model.training, continued_boosting=dict(params, n_drops=int(len(X)), seed=seed))
-    return out
-
-
 def dataset_design(ds, config: B6Config, progress: bool = True, cache_dir=None):
     """(X, names, last_xy, direction, bounce, end_xy) of an `ObservationDataset` (impacts through the cache)."""
     impacts = dataset_impacts(ds, config.localiser, progress=progress, cache_dir=cache_dir)
@@ -598,6 +553,51 @@ def fit(train, val=None, config: str = "default", seed: int = 0, log: Callable[[
         log(f"b6: train {info['train_tde_cm_mean']:.2f} cm, val {info['val_tde_cm_mean']:.2f} cm mean end error")
     model.training = info
     return model, info
+
+
+# --- adapting to a new dataset ----------------------------------------------------------------------------------------
+CONTINUE_BOOSTING: dict[str, Any] = {"learning_rate": 0.05, "max_iter": 50, "max_leaf_nodes": 7, "min_samples_leaf": 5,
+                                     "l2_regularization": 0.1, "max_features": 0.5}
+"""Default trees added by `continue_boosting` (fixed before any H or T result was seen): the base model's learning
+rate, a tenth of its trees, and leaves small enough for a hundred drops."""
+
+
+class AdditiveRegressor:
+    """The sum of fitted regressors' predictions: a boosted model and the trees boosted on after it (pickled in a
+    B6 checkpoint like any scikit-learn regressor)."""
+
+    def __init__(self, parts: list):
+        self.parts = list(parts)
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return np.sum([p.predict(X) for p in self.parts], axis=0)
+
+
+def continue_boosting(model: B6, X: np.ndarray, last_xy: np.ndarray, direction: np.ndarray, end_xy: np.ndarray,
+                      params: dict | None = None, seed: int = 0) -> B6:
+    """B6 adapted to new drops the way boosting adapts: more trees fitted to the model's residuals on them.
+
+    The fitted trees are kept as they are (no forgetting); the new ones (`params`, default `CONTINUE_BOOSTING`) see
+    only the new drops. scikit-learn's `warm_start` cannot do this: refitting on other data re-bins the features
+    under the old trees' bin thresholds.
+
+    Args:
+        X: (n, F) design matrix of the new drops (`design_matrix` with `model.config`); last_xy, direction, end_xy:
+            (n, 2) their last observed table point, track direction and true end point (m).
+
+    Returns:
+        A new B6 whose regressors are `AdditiveRegressor`s (the old ones plus the new trees).
+    """
+    params = dict(CONTINUE_BOOSTING if params is None else params)
+    target = to_target(end_xy - last_xy, direction, model.config.target_frame)
+    with thread_pools().limit(limits=1):
+        fitted = np.column_stack([e.predict(X) for e in model.estimators])
+    extra = fit_regressors(X, target - fitted, params, seed)
+    estimators = [AdditiveRegressor((e.parts if isinstance(e, AdditiveRegressor) else [e]) + [x])
+                  for e, x in zip(model.estimators, extra)]
+    out = B6(model.config, estimators, model.feature_names)
+    out.training = dict(model.training, continued_boosting=dict(params, n_drops=int(len(X)), seed=seed))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
