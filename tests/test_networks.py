@@ -382,6 +382,9 @@ def test_localisation_input_encodes_each_feature_piecewise_linearly_between_trai
     ramps = Z[:, 2 * F:].reshape(4, F, 4)
     np.testing.assert_allclose(ramps[:, 0], [[0, 0, 0, 0], [1, 0.5, 0, 0], [1, 1, 1, 0], [1, 1, 1, 1]])
     np.testing.assert_array_equal(ramps[:, 1], np.zeros((4, 4)))   # 3 < 5: below the step of the constant feature
+    np.testing.assert_array_equal(ramps[0, 2], np.zeros(4))        # missing: no encoding, and its flag is set
+    assert Z[0, F + 2] == 1.0 and Z[0, 2] == 0.0
+    np.testing.assert_allclose(Z[1, 0], (3.0 - 4.0) / np.std(np.arange(9.0)), rtol=1e-6)   # the z-score is kept
     counts = X.copy()
     counts[:, 3] = [1, 2, 2, 2, 2, 3, 3, 4, 5]            # a count: quartile edges 1, 2, 2, 3, 5 (one empty interval)
     enc_counts = LocalisationInput(bins=4)
@@ -391,9 +394,6 @@ def test_localisation_input_encodes_each_feature_piecewise_linearly_between_trai
     probe[:, 3] = [2.0, 3.0, 4.0]
     np.testing.assert_allclose(enc_counts.standardise(probe)[:, 2 * F:].reshape(3, F, 4)[:, 3],
                                [[1, 0, 0, 0], [1, 1, 1, 0], [1, 1, 1, 0.5]])   # the empty interval: 1 above 2
-    np.testing.assert_array_equal(ramps[0, 2], np.zeros(4))        # missing: no encoding, and its flag is set
-    assert Z[0, F + 2] == 1.0 and Z[0, 2] == 0.0
-    np.testing.assert_allclose(Z[1, 0], (3.0 - 4.0) / np.std(np.arange(9.0)), rtol=1e-6)   # the z-score is kept
     # a round trip keeps the encoding; a model saved before the encoding existed reads back without it
     again = LocalisationInput.from_dict(enc.to_dict())
     np.testing.assert_array_equal(again.standardise(test), Z)
