@@ -232,20 +232,22 @@ def adapted_model(model, ds, args, train_only: tuple[str, ...], progress: bool):
     return fine_tune(model, TrainData.load(ds, model, progress=progress), network_recipe(args), train_only)
 
 
-def before_after(cv: dict, ds, height: float) -> dict:
+def before_after(cv: dict, truth_xy: np.ndarray, truth_pos: np.ndarray, calibration, height: float) -> dict:
     """Per-drop errors (cm) and summaries (with task success at `height`) of the zero-shot, adapted and
-    shift-corrected end points; and the paired t-test between the first two."""
+    shift-corrected end points; and the paired t-test between the first two.
+
+    Args:
+        truth_xy: (n, 2) true end points (m); truth_pos: (n, 3) true rest positions (m), for task success.
+    """
     from perception.metrics import displacement_error_cm, paired_p_value, task_success
 
-    truth_xy = ds.end_xy_m()
-    truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])
     ends = {"zero_shot": cv["before_end_xy_m"], "fine_tuned": cv["after_end_xy_m"],
             "shift_corrected": shift_corrected(cv["before_end_xy_m"], truth_xy, cv["folds"])}
     errors = {k: displacement_error_cm(v, truth_xy) for k, v in ends.items()}
     out = {"errors": errors, "ends": ends}
     for key, e in errors.items():
         out[key] = dict(summarize_errors(e), task_success_rate=float(
-            np.mean(task_success(ends[key], truth_pos, ds.calibration, height))))
+            np.mean(task_success(ends[key], truth_pos, calibration, height))))
     out["p_value_paired"] = paired_p_value(errors["zero_shot"], errors["fine_tuned"])
     return out
 
@@ -362,19 +364,21 @@ def main(argv: list[str] | None = None) -> int:
         if len(ds) < args.folds:
             raise FineTuneError(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
         train_only = tuple(part for part in args.train_only.split(",") if part)
+        base = next(iter(models.values()))             # the one model of --checkpoint
         if train_only:
-            base = next(iter(models.values()))
             unknown = [part for part in train_only if not is_module_path(base, part)] if hasattr(base, "net") else []
             if unknown:
                 raise FineTuneError(f"--train-only: {unknown[0]!r} is not a module of the {base.name} network; its "
                                     f"parts are {', '.join(trainable_parts(base))} (or a module inside one, e.g. "
                                     "decoder.mlp.5)")
         height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
+        truth_xy = ds.end_xy_m()
+        truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])   # read once, for every model
         results = {}
         for name, model in models.items():
             print(f"{name}: {model.describe()}: {len(ds)} drops of {args.data}, {args.folds}-fold cross-validation")
             cv = adapt_and_cross_validate(model, ds, args, train_only, progress)
-            results[name] = dict(before_after(cv, ds, height), adaptation=cv["adaptation"], recipe=cv["recipe"],
+            results[name] = dict(before_after(cv, truth_xy, truth_pos, ds.calibration, height), adaptation=cv["adaptation"], recipe=cv["recipe"],
                                  folds=cv["folds"])
             r = results[name]
             print(f"{name}: {r['adaptation']}: end error (cm) zero-shot {r['zero_shot']['tde_cm_mean']:.2f} "
@@ -393,7 +397,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             report = dict(common, checkpoints=str(args.checkpoints), n_drops=len(ds),
                           seeds=[int(x) for x in ds.seeds], fold_indices=next(iter(results.values()))["folds"],
-                          true_end_xy_m=np.round(ds.end_xy_m(), 6).tolist(), models=table2(results))
+                          true_end_xy_m=np.round(truth_xy, 6).tolist(), models=table2(results))
             table = table2_markdown(report)
             print(table, end="")
             if args.markdown:
@@ -404,7 +408,6 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            base = next(iter(models.values()))
             model = adapted_model(base, ds, args, train_only, progress)
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
                                                   fine_tune_recipe=results[args.checkpoint.stem]["recipe"],

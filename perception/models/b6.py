@@ -335,9 +335,7 @@ def _regressor(params: dict, seed: int):
 def fit_regressors(X: np.ndarray, Y: np.ndarray, params: dict, seed: int = 0) -> list:
     """One fitted `HistGradientBoostingRegressor` per column of Y (n, 2), on one thread (OpenMP limited to 1: on a
     shared 2-core machine more threads make the fit several times slower)."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):
+    with thread_pools().limit(limits=1):
         return [_regressor(params, seed + k).fit(X, Y[:, k]) for k in range(Y.shape[1])]
 
 
@@ -368,11 +366,15 @@ class B6(EndPointModel):
         self.feature_names = list(feature_names)
         self.training: dict = {}
 
+    def predict_targets(self, X: np.ndarray) -> np.ndarray:
+        """(n, 2) regression outputs (the end point's offset in `config.target_frame`) for a design matrix, on one
+        thread."""
+        with thread_pools().limit(limits=1):
+            return np.column_stack([e.predict(X) for e in self.estimators])
+
     def predict_features(self, X: np.ndarray, last_xy: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """(n, 2) predicted end xy (m) from a design matrix (one thread)."""
-        with thread_pools().limit(limits=1):
-            T = np.column_stack([e.predict(X) for e in self.estimators])
-        return last_xy + from_target(T, direction, self.config.target_frame)
+        return last_xy + from_target(self.predict_targets(X), direction, self.config.target_frame)
 
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
         if not observations:
@@ -447,13 +449,11 @@ def cv_error_cm(X: np.ndarray, last: np.ndarray, d: np.ndarray, end: np.ndarray,
     """Mean end error (cm) of K-fold cross-validation, and the per-drop out-of-fold errors (cm)."""
     from sklearn.model_selection import KFold
 
-    from threadpoolctl import threadpool_limits
-
     Y = to_target(end - last, d, frame)
     err = np.zeros(len(X))
     for k, (tr, te) in enumerate(KFold(folds, shuffle=True, random_state=seed).split(X)):
         regs = fit_regressors(X[tr], Y[tr], params, seed)
-        with threadpool_limits(1):
+        with thread_pools().limit(limits=1):
             out = np.column_stack([r.predict(X[te]) for r in regs])
         pred = last[te] + from_target(out, d[te], frame)
         err[te] = np.linalg.norm(pred - end[te], axis=1) * 100.0
@@ -590,9 +590,7 @@ def continue_boosting(model: B6, X: np.ndarray, last_xy: np.ndarray, direction: 
     """
     params = dict(CONTINUE_BOOSTING if params is None else params)
     target = to_target(end_xy - last_xy, direction, model.config.target_frame)
-    with thread_pools().limit(limits=1):
-        fitted = np.column_stack([e.predict(X) for e in model.estimators])
-    extra = fit_regressors(X, target - fitted, params, seed)
+    extra = fit_regressors(X, target - model.predict_targets(X), params, seed)
     estimators = [AdditiveRegressor((e.parts if isinstance(e, AdditiveRegressor) else [e]) + [x])
                   for e, x in zip(model.estimators, extra)]
     out = B6(model.config, estimators, model.feature_names)
