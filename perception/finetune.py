@@ -8,8 +8,9 @@ Every drop of the dataset is used (its split is ignored): the drops are shuffled
 for each fold the model is evaluated on the fold as it is (zero-shot), then adapted to the other folds and evaluated
 on the fold again. Each drop is thus predicted once before and once after adapting by a model that never trained on
 it. How a model adapts:
-- a network (multimodal, B2-B5) is fine-tuned with the paper's settings (Adam, lr 1e-5, batch 4, 3 epochs; the last
-  epoch kept: there is no validation split; `--lr`, `--epochs`, `--batch-size`, `--train-only` change them);
+- a network (multimodal, B2-B5) is fine-tuned with the paper's settings (Adam with 0 momentum, i.e. beta1 = 0, lr
+  1e-5, batch 4, 3 epochs; the last epoch kept: there is no validation split; `--lr`, `--momentum`, `--epochs`,
+  `--batch-size`, `--train-only` change them);
 - B6 boosts on: more trees fitted to its residuals on the other folds (`perception.models.b6.continue_boosting`;
   `--b6-trees`, `--b6-learning-rate`);
 - B1 has no trained parameters: its "after" is its "before".
@@ -184,7 +185,8 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
         recipe = network_recipe(args)
         cv = cross_validate(model, TrainData.load(ds, model, progress=progress), args.folds, recipe, args.seed,
                             progress, log, train_only)
-        cv["adaptation"] = (f"fine-tuned (Adam, lr {recipe.lr:g}, {recipe.epochs} epochs, batch {recipe.batch_size}"
+        cv["adaptation"] = (f"fine-tuned (Adam, momentum {recipe.momentum:g}, lr {recipe.lr:g}, {recipe.epochs} epochs, "
+                            f"batch {recipe.batch_size}"
                             f"{', ' + ', '.join(train_only) + ' only' if train_only else ''})")
         cv["recipe"] = recipe.to_dict()
     elif isinstance(model, B6):
@@ -209,7 +211,7 @@ def network_recipe(args):
     from perception.training import Recipe
 
     return Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(), weight_decay=0.0,
-                  grad_clip=0.0, seed=args.seed)
+                  grad_clip=0.0, seed=args.seed, momentum=args.momentum)
 
 
 def b6_boosting(args) -> dict:
@@ -300,6 +302,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", default=None, help="with --checkpoints: only these (checkpoint stems, b1)")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--lr", type=float, default=1e-5, help="networks: Adam's learning rate (default 1e-5)")
+    p.add_argument("--momentum", type=float, default=0.0,
+                   help="networks: Adam's momentum, beta1 (default 0, the paper's; training uses 0.9)")
     p.add_argument("--epochs", type=int, default=3, help="networks: epochs (default 3)")
     p.add_argument("--batch-size", type=int, default=4, help="networks: batch size (default 4)")
     p.add_argument("--seed", type=int, default=0, help="folds and training (default 0)")
@@ -325,6 +329,8 @@ def _check_args(args) -> None:
         raise FineTuneError(f"--folds must be at least 2, got {args.folds}")
     if not (args.lr > 0 and np.isfinite(args.lr)):
         raise FineTuneError(f"--lr must be a positive number, got {args.lr}")
+    if not 0 <= args.momentum < 1:
+        raise FineTuneError(f"--momentum (Adam's beta1) must be in [0, 1), got {args.momentum}")
     if args.epochs < 1 or args.batch_size < 2:
         raise FineTuneError(f"--epochs must be >= 1 and --batch-size >= 2, got {args.epochs}, {args.batch_size}")
     args.b6_trees = CONTINUE_BOOSTING["max_iter"] if args.b6_trees is None else args.b6_trees

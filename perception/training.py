@@ -28,6 +28,8 @@ class Recipe:
         epochs: passes over the training split. batch_size: drops per step. lr: Adam's learning rate.
         milestones: epochs at which the learning rate is divided by `gamma_divisor`.
         weight_decay: Adam's L2 penalty. grad_clip: gradient-norm clip (0: none). seed: torch and shuffling seed.
+        momentum: Adam's first-moment decay (beta1), which the paper calls its momentum: 0.9 for training, 0 for
+            fine-tuning (then each step follows the batch's own gradient, scaled by Adam's running second moment).
     """
 
     epochs: int = 30
@@ -38,10 +40,11 @@ class Recipe:
     weight_decay: float = 1e-5
     grad_clip: float = 5.0
     seed: int = 0
+    momentum: float = 0.9
 
     @classmethod
     def paper(cls, seed: int = 0) -> "Recipe":
-        """The authors' recipe: Adam, lr 1e-4, batch 4, 30 epochs, lr / 5 at epochs 10 and 20."""
+        """The authors' recipe: Adam (momentum 0.9), lr 1e-4, batch 4, 30 epochs, lr / 5 at epochs 10 and 20."""
         return cls(epochs=30, batch_size=4, lr=1e-4, milestones=(10, 20), gamma_divisor=5.0, weight_decay=0.0,
                    grad_clip=0.0, seed=seed)
 
@@ -137,7 +140,8 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
     if model.localisation is not None and model.localisation.mean is None:
         model.localisation.fit(train.localisation, train.localisation_names)   # training statistics only
     net = model.net
-    opt = torch.optim.Adam(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    opt = torch.optim.Adam(net.parameters(), lr=recipe.lr, betas=(recipe.momentum, 0.999),
+                           weight_decay=recipe.weight_decay)
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(recipe.milestones),
                                                  gamma=1.0 / recipe.gamma_divisor)
     targets = model.targets(train.complete_px, train.end_xy_m, train.observed_px, train.calibration)

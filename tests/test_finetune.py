@@ -110,6 +110,7 @@ def test_table2_mode_adapts_every_model_on_the_same_folds(tiny_dataset, tiny_che
     for name in ("multimodal", "b3", "b6"):
         assert rep["models"][name]["fine_tuned"]["tde_cm_mean"] != rep["models"][name]["zero_shot"]["tde_cm_mean"]
     assert rep["models"]["b6"]["recipe"]["max_iter"] == 5 and rep["models"]["b3"]["recipe"]["lr"] == 1e-3
+    assert rep["models"]["b3"]["recipe"]["momentum"] == 0.0       # the paper fine-tunes with 0 momentum
     assert rep["models"]["multimodal"]["p_value_vs_multimodal"] == {"zero_shot": None, "fine_tuned": None}
     text = table.read_text()
     assert text.count("\n| ") == 5 and "boosted on (5 trees per axis" in text and "none (no trained parameters)" in text
@@ -137,6 +138,8 @@ def test_one_b6_checkpoint_is_boosted_on_and_written(tiny_dataset, tiny_checkpoi
     (["--checkpoint", "{ck}/b6.pt", "--b6-trees", "0"], "--b6-trees must be at least 1"),
     (["--checkpoint", "{ck}/b6.pt", "--b6-learning-rate", "nan"], "--b6-learning-rate must be in (0, 1]"),
     (["--checkpoint", "{ck}/b6.pt", "--folds", "11"], "10 drops cannot make 11 folds"),
+    (["--checkpoint", "{ck}/multimodal.pt", "--momentum", "1"], "--momentum (Adam's beta1) must be in [0, 1)"),
+    (["--checkpoint", "{ck}/multimodal.pt", "--momentum", "nan"], "--momentum (Adam's beta1) must be in [0, 1)"),
 ])
 def test_user_errors_exit_2_with_one_line(tiny_dataset, tiny_checkpoints, args, message):
     r = _run("--data", str(tiny_dataset), *[a.format(ck=tiny_checkpoints) for a in args], "--no-progress")

@@ -2,6 +2,7 @@
 checkpoints, the predictor's checked boundary, fine-tuning."""
 from __future__ import annotations
 
+import copy
 import shutil
 import subprocess
 import sys
@@ -342,6 +343,23 @@ def test_shift_correction_moves_each_fold_by_the_other_folds_mean_residual():
     np.testing.assert_allclose(out[:3], [[-2.0, 0]] * 3)     # moved by the other fold's mean residual, -3
     np.testing.assert_allclose(out[3:], [[2.0, 0]] * 3)      # by -1
     np.testing.assert_allclose(before[0], [1.0, 0])          # the input is kept
+
+
+def test_the_recipes_momentum_is_adams_beta1(tiny_dataset, monkeypatch):
+    """The paper trains with momentum 0.9 and fine-tunes with 0: Recipe.momentum reaches Adam as beta1."""
+    seen = []
+
+    class SpyAdam(torch.optim.Adam):
+        def __init__(self, params, **kwargs):
+            seen.append(kwargs["betas"])
+            super().__init__(params, **kwargs)
+
+    base = _one_epoch_multimodal(tiny_dataset)
+    monkeypatch.setattr(torch.optim, "Adam", SpyAdam)
+    data = TrainData.load(ObservationDataset(tiny_dataset, "train"), base, False)
+    for momentum in (0.0, 0.9):
+        fit(copy.deepcopy(base), data, None, Recipe(epochs=1, batch_size=4, momentum=momentum), progress=False)
+    assert seen == [(0.0, 0.999), (0.9, 0.999)] and Recipe().momentum == Recipe.paper().momentum == 0.9
 
 
 def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset):
