@@ -18,9 +18,12 @@ it. How a model adapts:
 `--checkpoint FILE` reports one model: the end-location error (cm; mean, std, median) and the task success rate at
 the scenario's view height before and after, a two-tailed paired t-test between them and, as a yardstick, the
 zero-shot end points shifted by the other folds' mean residual (`shift_corrected`); `--out` also writes the model
-adapted to all the drops. `--checkpoints DIR` does this for B1 and every checkpoint in the folder on the same folds
-(the paper's Table 2: its models fine-tuned) and adds each model's paired t-test against the multimodal model,
-before and after; `--markdown` writes that table. Exit status 2 with one line on stderr for a user error.
+adapted to all the drops. `--heldout DIR` also evaluates the model as it is, each fold's adapted model and the model
+adapted to all the drops on every drop of another dataset of the same kind (no seed shared): a larger test of the
+same change than the folds' held-out parts, where those are too small to resolve it. `--checkpoints DIR` does the
+cross-validation for B1 and every checkpoint in the folder on the same folds (the paper's Table 2: its models
+fine-tuned) and adds each model's paired t-test against the multimodal model, before and after; `--markdown` writes
+that table. Exit status 2 with one line on stderr for a user error.
 """
 from __future__ import annotations
 
@@ -85,25 +88,32 @@ def cross_validate_with(n: int, folds: int, seed: int, zero_shot: Callable, adap
 
 
 def cross_validate(base, data, folds: int, recipe, seed: int, progress: bool = True, log=print,
-                   train_only: tuple[str, ...] = ()) -> dict:
-    """`cross_validate_with` for a network on its `TrainData`: fine-tuned with `recipe` (see `fine_tune`)."""
+                   train_only: tuple[str, ...] = (), on_adapted: Callable | None = None) -> dict:
+    """`cross_validate_with` for a network on its `TrainData`: fine-tuned with `recipe` (see `fine_tune`).
+    `on_adapted`, if given, is called with each fold's fine-tuned model."""
     def adapt(train_idx):
         model = fine_tune(base, data.subset(train_idx), recipe, train_only)
+        if on_adapted is not None:
+            on_adapted(model)
         return lambda test_idx: _ends(model, data.subset(test_idx))
 
     return cross_validate_with(len(data), folds, seed, lambda idx: _ends(base, data.subset(idx)), adapt,
                                data.end_xy_m, log)
 
 
-def cross_validate_b6(base, design: tuple, folds: int, seed: int, boosting: dict | None = None, log=print) -> dict:
+def cross_validate_b6(base, design: tuple, folds: int, seed: int, boosting: dict | None = None, log=print,
+                      on_adapted: Callable | None = None) -> dict:
     """`cross_validate_with` for B6 on a dataset's `b6.dataset_design` tuple: adapted by
-    `b6.continue_boosting` with `boosting` (None: `b6.CONTINUE_BOOSTING`)."""
+    `b6.continue_boosting` with `boosting` (None: `b6.CONTINUE_BOOSTING`). `on_adapted`, if given, is called with
+    each fold's adapted model."""
     from perception.models.b6 import continue_boosting
 
     X, _, last, d, _, end = design
 
     def adapt(train_idx):
         model = continue_boosting(base, X[train_idx], last[train_idx], d[train_idx], end[train_idx], boosting, seed)
+        if on_adapted is not None:
+            on_adapted(model)
         return lambda idx: model.predict_features(X[idx], last[idx], d[idx])
 
     return cross_validate_with(len(X), folds, seed, lambda idx: base.predict_features(X[idx], last[idx], d[idx]),
@@ -167,9 +177,10 @@ def _ends(model, data) -> np.ndarray:
     return model.decode(out, data.observed_px, data.calibration)[1]
 
 
-def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progress: bool, log=print) -> dict:
+def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progress: bool, log=print,
+                             on_adapted: Callable | None = None) -> dict:
     """One model's `cross_validate_with` result on an `ObservationDataset`, plus "adaptation" (how it adapted, in
-    words) and "recipe" (its settings).
+    words) and "recipe" (its settings). `on_adapted` is called with each fold's adapted model (networks, B6).
 
     Raises:
         FineTuneError: a model of a kind that cannot be adapted, or `train_only` for a model that is not a network.
@@ -184,7 +195,7 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
     if isinstance(model, NetworkModel):
         recipe = network_recipe(args)
         cv = cross_validate(model, TrainData.load(ds, model, progress=progress), args.folds, recipe, args.seed,
-                            progress, log, train_only)
+                            progress, log, train_only, on_adapted)
         cv["adaptation"] = (f"fine-tuned (Adam, momentum {recipe.momentum:g}, lr {recipe.lr:g}, {recipe.epochs} epochs, "
                             f"batch {recipe.batch_size}"
                             f"{', ' + ', '.join(train_only) + ' only' if train_only else ''})")
@@ -192,7 +203,7 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
     elif isinstance(model, B6):
         boosting = b6_boosting(args)
         cv = cross_validate_b6(model, dataset_design(ds, model.config, progress), args.folds, args.seed, boosting,
-                               log)
+                               log, on_adapted)
         cv["adaptation"] = (f"boosted on ({boosting['max_iter']} trees per axis, learning rate "
                             f"{boosting['learning_rate']:g})")
         cv["recipe"] = boosting
@@ -232,6 +243,47 @@ def adapted_model(model, ds, args, train_only: tuple[str, ...], progress: bool):
     if not isinstance(model, NetworkModel):
         raise FineTuneError(f"--out: a {model.name!r} model has nothing to adapt")
     return fine_tune(model, TrainData.load(ds, model, progress=progress), network_recipe(args), train_only)
+
+
+def heldout_predictor(model, heldout_ds, progress: bool) -> Callable:
+    """A function of a model of `model`'s kind (itself or adapted from it) -> its (m, 2) end points (m) on every drop
+    of `heldout_ds`; the drops' features are computed once.
+
+    Raises:
+        FineTuneError: a model that has nothing to adapt (only networks and B6 do).
+    """
+    from perception.models.b6 import B6, dataset_design
+    from perception.models.networks import NetworkModel
+    from perception.training import TrainData
+
+    if isinstance(model, NetworkModel):
+        data = TrainData.load(heldout_ds, model, progress=progress)
+        return lambda m: _ends(m, data)
+    if isinstance(model, B6):
+        X, _, last, d, _, _ = dataset_design(heldout_ds, model.config, progress)
+        return lambda m: m.predict_features(X, last, d)
+    raise FineTuneError(f"--heldout: a {model.name!r} model has nothing to adapt (networks and b6 do)")
+
+
+def heldout_report(zero_shot_xy: np.ndarray, fold_xy: list, all_xy: np.ndarray, truth_xy: np.ndarray,
+                   truth_pos: np.ndarray, calibration, height: float) -> dict:
+    """Errors on a held-out dataset of the model as it is, of each fold's adapted model and of the model adapted to
+    every drop: summaries (cm, task success at `height`) and each adapted model's paired t-test against the model as
+    it is. All arrays (m, 2) end points (m) of the same m drops; truth_pos (m, 3) rest positions (m)."""
+    from perception.metrics import displacement_error_cm, paired_p_value, task_success
+
+    e0 = displacement_error_cm(zero_shot_xy, truth_xy)
+
+    def entry(xy, paired: bool):
+        e = displacement_error_cm(xy, truth_xy)
+        out = dict(summarize_errors(e), task_success_rate=float(np.mean(task_success(xy, truth_pos, calibration,
+                                                                                    height))))
+        if paired:
+            out["p_value_paired"] = paired_p_value(e0, e)
+        return out
+
+    return {"zero_shot": entry(zero_shot_xy, False), "folds": [entry(xy, True) for xy in fold_xy],
+            "all_drops": entry(all_xy, True)}
 
 
 def before_after(cv: dict, truth_xy: np.ndarray, truth_pos: np.ndarray, calibration, height: float) -> dict:
@@ -318,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", type=Path, default=None, help="with --checkpoints: write the table as markdown")
     p.add_argument("--out", type=Path, default=None, help="with --checkpoint: also write the model adapted to all "
                                                           "drops")
+    p.add_argument("--heldout", type=Path, default=None, metavar="DIR",
+                   help="with --checkpoint: also evaluate the model as it is, each fold's adapted model and the "
+                        "model adapted to all drops on every drop of this dataset (one with no seed of --data)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -341,13 +396,14 @@ def _check_args(args) -> None:
     if not (0 < args.b6_learning_rate <= 1):
         raise FineTuneError(f"--b6-learning-rate must be in (0, 1], got {args.b6_learning_rate}")
     if args.checkpoints is not None:
-        for flag, value in (("--train-only", args.train_only), ("--out", args.out)):
+        for flag, value in (("--train-only", args.train_only), ("--out", args.out), ("--heldout", args.heldout)):
             if value:
                 raise FineTuneError(f"{flag} goes with --checkpoint (one model), not with --checkpoints")
     elif args.models or args.markdown:
         raise FineTuneError("--models and --markdown go with --checkpoints (a folder), not with --checkpoint")
-    if not args.data.is_dir():
-        raise FineTuneError(f"--data {args.data}: no such dataset folder")
+    for flag, folder in (("--data", args.data), ("--heldout", args.heldout)):
+        if folder is not None and not folder.is_dir():
+            raise FineTuneError(f"{flag} {folder}: no such dataset folder")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -380,10 +436,21 @@ def main(argv: list[str] | None = None) -> int:
         height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
         truth_xy = ds.end_xy_m()
         truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])   # read once, for every model
+        heldout = fold_heldout_xy = None
+        if args.heldout is not None:
+            heldout = ObservationDataset(args.heldout, None)
+            shared = sorted(set(int(x) for x in heldout.seeds) & set(int(x) for x in ds.seeds))
+            if shared:
+                raise FineTuneError(f"--heldout {args.heldout}: {len(shared)} of its drop seeds are also in --data "
+                                    f"(first {shared[0]}); a held-out set must have none")
+            predict_heldout = heldout_predictor(base, heldout, progress)
+            fold_heldout_xy = []
         results = {}
         for name, model in models.items():
             print(f"{name}: {model.describe()}: {len(ds)} drops of {args.data}, {args.folds}-fold cross-validation")
-            cv = adapt_and_cross_validate(model, ds, args, train_only, progress)
+            cv = adapt_and_cross_validate(
+                model, ds, args, train_only, progress,
+                on_adapted=None if heldout is None else (lambda m: fold_heldout_xy.append(predict_heldout(m))))
             results[name] = dict(before_after(cv, truth_xy, truth_pos, ds.calibration, height), adaptation=cv["adaptation"], recipe=cv["recipe"],
                                  folds=cv["folds"])
             r = results[name]
@@ -409,12 +476,25 @@ def main(argv: list[str] | None = None) -> int:
             if args.markdown:
                 args.markdown.parent.mkdir(parents=True, exist_ok=True)
                 args.markdown.write_text(table)
+        adapted = None
+        if heldout is not None:
+            adapted = adapted_model(base, ds, args, train_only, progress)
+            truth_pos_h = np.stack([heldout.truth(i).end_position_m for i in range(len(heldout))])
+            report["heldout"] = dict(dataset=str(args.heldout), n_drops=len(heldout), **heldout_report(
+                predict_heldout(base), fold_heldout_xy, predict_heldout(adapted), heldout.end_xy_m(), truth_pos_h,
+                heldout.calibration, scenario_from_dict(heldout.drops.manifest["scenario"]).recovery.view_height_m))
+            h = report["heldout"]
+            folds_text = ", ".join(f"{f['tde_cm_mean']:.2f} (p = {_p(f['p_value_paired'])})" for f in h["folds"])
+            print(f"held out, {len(heldout)} drops of {args.heldout}: end error (cm) as it is "
+                  f"{h['zero_shot']['tde_cm_mean']:.2f}; adapted to each fold's training part {folds_text}; adapted "
+                  f"to all {len(ds)} drops {h['all_drops']['tde_cm_mean']:.2f} "
+                  f"(p = {_p(h['all_drops']['p_value_paired'])})")
         if args.report:
             args.report.parent.mkdir(parents=True, exist_ok=True)
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            model = adapted_model(base, ds, args, train_only, progress)
+            model = adapted if adapted is not None else adapted_model(base, ds, args, train_only, progress)
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
                                                   fine_tune_recipe=results[args.checkpoint.stem]["recipe"],
                                                   fine_tuned_parts=list(train_only)))

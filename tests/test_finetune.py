@@ -130,6 +130,46 @@ def test_one_b6_checkpoint_is_boosted_on_and_written(tiny_dataset, tiny_checkpoi
                            base.predict(obs.observation(0), obs.calibration).end_xy_m)
 
 
+@pytest.fixture(scope="module")
+def heldout_dataset(tmp_path_factory):
+    """Four more cube_30cm drops, from seeds the tiny dataset does not have."""
+    from perception.dataset import generate
+
+    out = tmp_path_factory.mktemp("heldout") / "heldout"
+    assert generate("cube_30cm", 4, 71000, out, workers=1, progress=False, log=lambda msg: None).accepted == 4
+    return out
+
+
+@pytest.mark.parametrize("name", ["multimodal", "b6"])
+def test_heldout_set_scores_each_folds_model_and_the_model_adapted_to_all_drops(name, tiny_dataset, tiny_checkpoints,
+                                                                                 heldout_dataset, tmp_path):
+    from perception.evaluate import evaluate, load_models
+
+    report, out = tmp_path / "r.json", tmp_path / f"{name}_adapted.pt"
+    r = _run("--data", str(tiny_dataset), "--checkpoint", str(tiny_checkpoints / f"{name}.pt"), "--folds", "2",
+             "--lr", "1e-3", "--b6-trees", "5", "--heldout", str(heldout_dataset), "--report", str(report),
+             "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    h = json.loads(report.read_text())["heldout"]
+    assert h["dataset"] == str(heldout_dataset) and h["n_drops"] == 4 and len(h["folds"]) == 2
+    # against perception.evaluate on the same drops: the model as it is, and the written model adapted to all drops
+    ev = evaluate(ObservationDataset(heldout_dataset, None), load_models([tiny_checkpoints / f"{name}.pt"]),
+                  0.30, 0.015, progress=False)["report"]["models"]
+    assert h["zero_shot"]["tde_cm_mean"] == pytest.approx(ev[name]["tde_cm_mean"], abs=1e-6)
+    assert h["zero_shot"]["task_success_rate"] == pytest.approx(ev[name]["task_success_rate"])
+    assert "p_value_paired" not in h["zero_shot"]
+    for entry in (*h["folds"], h["all_drops"]):
+        assert entry["n"] == 4 and entry["tde_cm_mean"] != h["zero_shot"]["tde_cm_mean"]
+        assert entry["p_value_paired"] is None or 0 < entry["p_value_paired"] <= 1
+    written = load_checkpoint(out)
+    obs = ObservationDataset(heldout_dataset, None)
+    truth = obs.end_xy_m()
+    ends = np.stack([written.predict(obs.observation(i), obs.calibration).end_xy_m for i in range(len(obs))])
+    assert h["all_drops"]["tde_cm_mean"] == pytest.approx(100 * np.linalg.norm(ends - truth, axis=1).mean(),
+                                                          abs=1e-4)
+    assert f"held out, 4 drops of {heldout_dataset}" in r.stdout
+
+
 @pytest.mark.parametrize("args, message", [
     (["--checkpoints", "{ck}", "--train-only", "decoder"], "--train-only goes with --checkpoint"),
     (["--checkpoints", "{ck}", "--models", "b7"], "--models: no checkpoint for b7"),
@@ -139,9 +179,13 @@ def test_one_b6_checkpoint_is_boosted_on_and_written(tiny_dataset, tiny_checkpoi
     (["--checkpoint", "{ck}/b6.pt", "--b6-learning-rate", "nan"], "--b6-learning-rate must be in (0, 1]"),
     (["--checkpoint", "{ck}/b6.pt", "--folds", "11"], "10 drops cannot make 11 folds"),
     (["--checkpoint", "{ck}/multimodal.pt", "--momentum", "1"], "--momentum (Adam's beta1) must be in [0, 1)"),
+    (["--checkpoints", "{ck}", "--heldout", "{data}"], "--heldout goes with --checkpoint"),
+    (["--checkpoint", "{ck}/b6.pt", "--heldout", "{data}"], "10 of its drop seeds are also in --data"),
+    (["--checkpoint", "{ck}/b6.pt", "--heldout", "{data}/nope"], "--heldout {data}/nope: no such dataset folder"),
     (["--checkpoint", "{ck}/multimodal.pt", "--momentum", "nan"], "--momentum (Adam's beta1) must be in [0, 1)"),
 ])
 def test_user_errors_exit_2_with_one_line(tiny_dataset, tiny_checkpoints, args, message):
-    r = _run("--data", str(tiny_dataset), *[a.format(ck=tiny_checkpoints) for a in args], "--no-progress")
+    r = _run("--data", str(tiny_dataset), *[a.format(ck=tiny_checkpoints, data=tiny_dataset) for a in args],
+             "--no-progress")
     assert r.returncode == 2, r.stdout + r.stderr
-    assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert message.format(data=tiny_dataset) in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
