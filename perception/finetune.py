@@ -196,8 +196,8 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
         recipe = network_recipe(args)
         cv = cross_validate(model, TrainData.load(ds, model, progress=progress), args.folds, recipe, args.seed,
                             progress, log, train_only, on_adapted)
-        cv["adaptation"] = (f"fine-tuned (Adam, momentum {recipe.momentum:g}, lr {recipe.lr:g}, {recipe.epochs} epochs, "
-                            f"batch {recipe.batch_size}"
+        cv["adaptation"] = (f"fine-tuned (Adam, momentum {recipe.momentum:g}, lr {recipe.lr:g}, "
+                            f"{recipe.epochs} epochs, batch {recipe.batch_size}"
                             f"{', ' + ', '.join(train_only) + ' only' if train_only else ''})")
         cv["recipe"] = recipe.to_dict()
     elif isinstance(model, B6):
@@ -451,8 +451,8 @@ def main(argv: list[str] | None = None) -> int:
             cv = adapt_and_cross_validate(
                 model, ds, args, train_only, progress,
                 on_adapted=None if heldout is None else (lambda m: fold_heldout_xy.append(predict_heldout(m))))
-            results[name] = dict(before_after(cv, truth_xy, truth_pos, ds.calibration, height), adaptation=cv["adaptation"], recipe=cv["recipe"],
-                                 folds=cv["folds"])
+            results[name] = dict(before_after(cv, truth_xy, truth_pos, ds.calibration, height),
+                                 adaptation=cv["adaptation"], recipe=cv["recipe"], folds=cv["folds"])
             r = results[name]
             print(f"{name}: {r['adaptation']}: end error (cm) zero-shot {r['zero_shot']['tde_cm_mean']:.2f} "
                   f"(median {r['zero_shot']['tde_cm_median']:.2f}), after {r['fine_tuned']['tde_cm_mean']:.2f} "

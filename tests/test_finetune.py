@@ -188,4 +188,5 @@ def test_user_errors_exit_2_with_one_line(tiny_dataset, tiny_checkpoints, args, 
     r = _run("--data", str(tiny_dataset), *[a.format(ck=tiny_checkpoints, data=tiny_dataset) for a in args],
              "--no-progress")
     assert r.returncode == 2, r.stdout + r.stderr
-    assert message.format(data=tiny_dataset) in r.stderr and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert message.format(data=tiny_dataset) in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
