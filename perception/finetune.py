@@ -180,13 +180,15 @@ def _ends(model, data) -> np.ndarray:
 def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progress: bool, log=print,
                              on_adapted: Callable | None = None) -> dict:
     """One model's `cross_validate_with` result on an `ObservationDataset`, plus "adaptation" (how it adapted, in
-    words) and "recipe" (its settings). `on_adapted` is called with each fold's adapted model (networks, B6).
+    words), "recipe" (its settings) and "adapt_all" (a function -> the model adapted to every drop, on the features
+    already loaded; None for a model with nothing to adapt). `on_adapted` is called with each fold's adapted model
+    (networks, B6).
 
     Raises:
         FineTuneError: a model of a kind that cannot be adapted, or `train_only` for a model that is not a network.
     """
     from perception.models.b1 import B1
-    from perception.models.b6 import B6, dataset_design
+    from perception.models.b6 import B6, continue_boosting, dataset_design
     from perception.models.networks import NetworkModel
     from perception.training import TrainData
 
@@ -194,16 +196,19 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
         raise FineTuneError(f"--train-only applies to networks, not to {model.name}")
     if isinstance(model, NetworkModel):
         recipe = network_recipe(args)
-        cv = cross_validate(model, TrainData.load(ds, model, progress=progress), args.folds, recipe, args.seed,
-                            progress, log, train_only, on_adapted)
+        data = TrainData.load(ds, model, progress=progress)
+        cv = cross_validate(model, data, args.folds, recipe, args.seed, progress, log, train_only, on_adapted)
+        cv["adapt_all"] = lambda: fine_tune(model, data, recipe, train_only)
         cv["adaptation"] = (f"fine-tuned (Adam, momentum {recipe.momentum:g}, lr {recipe.lr:g}, "
                             f"{recipe.epochs} epochs, batch {recipe.batch_size}"
                             f"{', ' + ', '.join(train_only) + ' only' if train_only else ''})")
         cv["recipe"] = recipe.to_dict()
     elif isinstance(model, B6):
         boosting = b6_boosting(args)
-        cv = cross_validate_b6(model, dataset_design(ds, model.config, progress), args.folds, args.seed, boosting,
-                               log, on_adapted)
+        design = dataset_design(ds, model.config, progress)
+        cv = cross_validate_b6(model, design, args.folds, args.seed, boosting, log, on_adapted)
+        X, _, last, d, _, end = design
+        cv["adapt_all"] = lambda: continue_boosting(model, X, last, d, end, boosting, args.seed)
         cv["adaptation"] = (f"boosted on ({boosting['max_iter']} trees per axis, learning rate "
                             f"{boosting['learning_rate']:g})")
         cv["recipe"] = boosting
@@ -213,6 +218,7 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
         cv = cross_validate_with(len(ds), args.folds, args.seed, lambda idx: ends[idx], None, ds.end_xy_m(), log)
         cv["adaptation"] = "none (no trained parameters)"
         cv["recipe"] = None
+        cv["adapt_all"] = None
     else:
         raise FineTuneError(f"a {model.name!r} model cannot be fine-tuned (networks, b6 and b1 can)")
     return cv
@@ -229,20 +235,6 @@ def b6_boosting(args) -> dict:
     from perception.models.b6 import CONTINUE_BOOSTING
 
     return dict(CONTINUE_BOOSTING, max_iter=args.b6_trees, learning_rate=args.b6_learning_rate)
-
-
-def adapted_model(model, ds, args, train_only: tuple[str, ...], progress: bool):
-    """The model adapted to every drop of `ds` (for `--out`)."""
-    from perception.models.b6 import B6, continue_boosting, dataset_design
-    from perception.models.networks import NetworkModel
-    from perception.training import TrainData
-
-    if isinstance(model, B6):
-        X, _, last, d, _, end = dataset_design(ds, model.config, progress)
-        return continue_boosting(model, X, last, d, end, b6_boosting(args), args.seed)
-    if not isinstance(model, NetworkModel):
-        raise FineTuneError(f"--out: a {model.name!r} model has nothing to adapt")
-    return fine_tune(model, TrainData.load(ds, model, progress=progress), network_recipe(args), train_only)
 
 
 def heldout_predictor(model, heldout_ds, progress: bool) -> Callable:
@@ -265,25 +257,31 @@ def heldout_predictor(model, heldout_ds, progress: bool) -> Callable:
     raise FineTuneError(f"--heldout: a {model.name!r} model has nothing to adapt (networks and b6 do)")
 
 
+def error_summary(xy: np.ndarray, truth_xy: np.ndarray, truth_pos: np.ndarray, calibration,
+                  height: float) -> tuple[np.ndarray, dict]:
+    """(n,) end errors (cm) of (n, 2) end points `xy` (m), and their `summarize_errors` with the task success rate
+    at `height` (truth_pos: (n, 3) true rest positions, m)."""
+    from perception.metrics import displacement_error_cm, task_success
+
+    e = displacement_error_cm(xy, truth_xy)
+    return e, dict(summarize_errors(e), task_success_rate=float(np.mean(task_success(xy, truth_pos, calibration,
+                                                                                     height))))
+
+
 def heldout_report(zero_shot_xy: np.ndarray, fold_xy: list, all_xy: np.ndarray, truth_xy: np.ndarray,
                    truth_pos: np.ndarray, calibration, height: float) -> dict:
     """Errors on a held-out dataset of the model as it is, of each fold's adapted model and of the model adapted to
     every drop: summaries (cm, task success at `height`) and each adapted model's paired t-test against the model as
     it is. All arrays (m, 2) end points (m) of the same m drops; truth_pos (m, 3) rest positions (m)."""
-    from perception.metrics import displacement_error_cm, paired_p_value, task_success
+    from perception.metrics import paired_p_value
 
-    e0 = displacement_error_cm(zero_shot_xy, truth_xy)
+    e0, zero_shot = error_summary(zero_shot_xy, truth_xy, truth_pos, calibration, height)
 
-    def entry(xy, paired: bool):
-        e = displacement_error_cm(xy, truth_xy)
-        out = dict(summarize_errors(e), task_success_rate=float(np.mean(task_success(xy, truth_pos, calibration,
-                                                                                    height))))
-        if paired:
-            out["p_value_paired"] = paired_p_value(e0, e)
-        return out
+    def adapted(xy):
+        e, out = error_summary(xy, truth_xy, truth_pos, calibration, height)
+        return dict(out, p_value_paired=paired_p_value(e0, e))
 
-    return {"zero_shot": entry(zero_shot_xy, False), "folds": [entry(xy, True) for xy in fold_xy],
-            "all_drops": entry(all_xy, True)}
+    return {"zero_shot": zero_shot, "folds": [adapted(xy) for xy in fold_xy], "all_drops": adapted(all_xy)}
 
 
 def before_after(cv: dict, truth_xy: np.ndarray, truth_pos: np.ndarray, calibration, height: float) -> dict:
@@ -293,15 +291,14 @@ def before_after(cv: dict, truth_xy: np.ndarray, truth_pos: np.ndarray, calibrat
     Args:
         truth_xy: (n, 2) true end points (m); truth_pos: (n, 3) true rest positions (m), for task success.
     """
-    from perception.metrics import displacement_error_cm, paired_p_value, task_success
+    from perception.metrics import paired_p_value
 
     ends = {"zero_shot": cv["before_end_xy_m"], "fine_tuned": cv["after_end_xy_m"],
             "shift_corrected": shift_corrected(cv["before_end_xy_m"], truth_xy, cv["folds"])}
-    errors = {k: displacement_error_cm(v, truth_xy) for k, v in ends.items()}
-    out = {"errors": errors, "ends": ends}
-    for key, e in errors.items():
-        out[key] = dict(summarize_errors(e), task_success_rate=float(
-            np.mean(task_success(ends[key], truth_pos, calibration, height))))
+    out = {"errors": {}, "ends": ends}
+    for key, xy in ends.items():
+        out["errors"][key], out[key] = error_summary(xy, truth_xy, truth_pos, calibration, height)
+    errors = out["errors"]
     out["p_value_paired"] = paired_p_value(errors["zero_shot"], errors["fine_tuned"])
     return out
 
@@ -446,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
             predict_heldout = heldout_predictor(base, heldout, progress)
             fold_heldout_xy = []
         results = {}
+        adapt_all = None        # --checkpoint: a function -> its model adapted to every drop
         for name, model in models.items():
             print(f"{name}: {model.describe()}: {len(ds)} drops of {args.data}, {args.folds}-fold cross-validation")
             cv = adapt_and_cross_validate(
@@ -453,6 +451,8 @@ def main(argv: list[str] | None = None) -> int:
                 on_adapted=None if heldout is None else (lambda m: fold_heldout_xy.append(predict_heldout(m))))
             results[name] = dict(before_after(cv, truth_xy, truth_pos, ds.calibration, height),
                                  adaptation=cv["adaptation"], recipe=cv["recipe"], folds=cv["folds"])
+            if args.checkpoint is not None:
+                adapt_all = cv["adapt_all"]
             r = results[name]
             print(f"{name}: {r['adaptation']}: end error (cm) zero-shot {r['zero_shot']['tde_cm_mean']:.2f} "
                   f"(median {r['zero_shot']['tde_cm_median']:.2f}), after {r['fine_tuned']['tde_cm_mean']:.2f} "
@@ -477,8 +477,8 @@ def main(argv: list[str] | None = None) -> int:
                 args.markdown.parent.mkdir(parents=True, exist_ok=True)
                 args.markdown.write_text(table)
         adapted = None
-        if heldout is not None:
-            adapted = adapted_model(base, ds, args, train_only, progress)
+        if heldout is not None:         # heldout_predictor has refused a model with nothing to adapt
+            adapted = adapt_all()
             truth_pos_h = np.stack([heldout.truth(i).end_position_m for i in range(len(heldout))])
             report["heldout"] = dict(dataset=str(args.heldout), n_drops=len(heldout), **heldout_report(
                 predict_heldout(base), fold_heldout_xy, predict_heldout(adapted), heldout.end_xy_m(), truth_pos_h,
@@ -494,7 +494,9 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps(report, indent=2) + "\n")
             print(f"wrote {args.report}")
         if args.out:
-            model = adapted if adapted is not None else adapted_model(base, ds, args, train_only, progress)
+            if adapt_all is None:
+                raise FineTuneError(f"--out: a {base.name!r} model has nothing to adapt")
+            model = adapted if adapted is not None else adapt_all()
             save_checkpoint(args.out, model, dict(base.training, fine_tuned_on=str(args.data),
                                                   fine_tune_recipe=results[args.checkpoint.stem]["recipe"],
                                                   fine_tuned_parts=list(train_only)))
