@@ -24,7 +24,7 @@ import numpy as np
 
 from perception.calibration import TablePlaneMapping
 from perception.dataset_format import DatasetError, open_dataset
-from perception.errors import PerceptionError
+from perception.errors import PredictionError
 from perception.trajectory import OBSERVED_LEN
 from sim.cameras import Intrinsics, PinholeCamera
 
@@ -41,8 +41,11 @@ TRUTH_FIELDS = ("complete_px", "post_px", "end_xy_m", "end_position_m", "end_wri
                 "wrist_track_px", "ceiling_track_px", "last_wrist_frame", "n_observed", "n_post")
 
 
-class ObservationError(PerceptionError, ValueError):
-    """An observation or calibration has the wrong shape, type or non-finite values."""
+class ObservationError(PredictionError):
+    """An observation or calibration has the wrong shape, type or non-finite values (a `PredictionError` with reason
+    `invalid_observation`: no model can answer such an input)."""
+
+    reason = "invalid_observation"
 
 
 def check_audio(audio: Any, sample_rate: int = SAMPLE_RATE_HZ) -> np.ndarray:

@@ -9,8 +9,10 @@
     pred.end_xy_m                                      # (2,) world xy on the table (m)
 
 Inputs are checked at the boundary: audio (7, N) float full-scale at 48 kHz, finite; observed_px (65, 2) finite wrist
-px; calibration a `perception.observation.Calibration`. A bad input raises `ObservationError` naming the problem; a
-missing, damaged or foreign checkpoint raises `CheckpointError`.
+px; calibration a `perception.observation.Calibration`. Every well-formed drop gets an answer (silence, no impact,
+clipping, a dead channel, a short track); a drop no model can answer raises `perception.errors.PredictionError`, whose
+`reason` says why (`ObservationError`, one of them, names a malformed input). A missing, damaged or foreign checkpoint
+raises `CheckpointError`.
 """
 from __future__ import annotations
 
@@ -63,15 +65,15 @@ class Predictor:
         return cls(load_checkpoint(file), str(file))
 
     def predict(self, audio, observed_px, calibration: Calibration, sample_rate: int = SAMPLE_RATE_HZ) -> Prediction:
-        """The predicted complete trajectory (135, 2) wrist px and end location (2,) world m of one drop."""
+        """The predicted complete trajectory (135, 2) wrist px and end location (2,) world m of one drop.
+
+        Raises:
+            PredictionError: the drop cannot be answered (`reason` says why).
+        """
         if not isinstance(calibration, Calibration):
             raise ObservationError(f"calibration must be a perception.observation.Calibration, got "
                                    f"{type(calibration).__name__}")
-        obs = Observation(np.asarray(audio), np.asarray(observed_px), sample_rate)
-        pred = self.model.predict(obs, calibration)
-        if not (np.all(np.isfinite(pred.trajectory_px)) and np.all(np.isfinite(pred.end_xy_m))):
-            raise ObservationError(f"{self.name} gave a non-finite prediction for this input")
-        return pred
+        return self.model.predict(Observation(np.asarray(audio), np.asarray(observed_px), sample_rate), calibration)
 
     def __repr__(self) -> str:
         return f"Predictor({self.model.describe()}, from {self.source})"

@@ -160,7 +160,7 @@ def _steps(ctx: RecoveryContext, predictor: EndPredictor, obs: DropObservation, 
         state["prediction"] = pred
         target = np.asarray(pred.end_xy_m, dtype=float)
         log.emit("predict", ctx.now_s, predictor=predictor.name, source=pred.source, end_xy_m=target,
-                 seconds=pred.seconds)
+                 seconds=pred.seconds, fallback_reason=pred.fallback_reason)
     else:
         target = np.asarray(obs.last_seen_xy_m, dtype=float)
         log.emit("predict", ctx.now_s, predictor="none", source="still_in_view", end_xy_m=target, seconds=0.0)

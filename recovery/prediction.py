@@ -7,7 +7,9 @@
   It takes the 7-channel audio, the observed wrist track (65, 2) and the calibration, exactly what the robot has.
 
 Every predictor answers `predict(observation) -> PredictedEnd`. A drop with no observed track (the wrist camera
-never saw the object) falls back to the release point whatever the predictor; the answer says so (`source`).
+never saw the object) falls back to the release point whatever the predictor; a drop the model declines
+(`perception.errors.PredictionError`: too short a clip, a non-finite answer, a malformed input) falls back to the last
+observed point. The answer says so (`source`) and why (`fallback_reason`).
 """
 from __future__ import annotations
 
@@ -36,14 +38,17 @@ class PredictedEnd:
     Attributes:
         end_xy_m: (2,) where the object is expected to rest, world xy (m).
         trajectory_px: (135, 2) predicted complete trajectory in wrist px at the release pose, or None.
-        source: what produced `end_xy_m`: the predictor's name, or "release_point" for a fallback.
+        source: what produced `end_xy_m`: the predictor's name, or the fallback "release_point" or
+            "last_observed_point".
         seconds: wall time of the prediction (s).
+        fallback_reason: why the model's answer was not used (the `PredictionError` reason and message), or None.
     """
 
     end_xy_m: np.ndarray
     trajectory_px: np.ndarray | None
     source: str
     seconds: float
+    fallback_reason: str | None = None
 
 
 class EndPredictor(abc.ABC):
@@ -80,8 +85,15 @@ class ModelPredictor(EndPredictor):
     def predict(self, observation: DropObservation) -> PredictedEnd:
         if observation.observed_px is None or observation.audio is None:
             return PredictedEnd(np.array(observation.release_xy_m, dtype=float), None, "release_point", 0.0)
+        from perception.errors import PredictionError
+
         t0 = time.perf_counter()
-        pred = self.model.predict(observation.audio, observation.observed_px, observation.calibration)
+        try:
+            pred = self.model.predict(observation.audio, observation.observed_px, observation.calibration)
+        except PredictionError as exc:
+            last = observation.calibration.wrist_px_to_xy(observation.observed_px[-1:])[0]
+            return PredictedEnd(np.asarray(last, dtype=float), None, "last_observed_point",
+                                time.perf_counter() - t0, f"{exc.reason}: {exc}")
         end = np.asarray(pred.end_xy_m, dtype=float).reshape(-1)
         traj = np.asarray(pred.trajectory_px, dtype=float)
         if end.shape != (2,) or not np.all(np.isfinite(end)):

@@ -177,8 +177,9 @@ def _recorded(n: int = 3):
 def _check_impacts(audio: np.ndarray, fast: np.ndarray):
     ref = _ref_impacts(audio, FS, LocaliserConfig())
     np.testing.assert_array_equal(np.isnan(fast), np.isnan(ref))
-    np.testing.assert_array_equal(fast[:, :3], ref[:, :3])                       # onsets, peak times, levels
+    np.testing.assert_array_equal(fast[:, :2], ref[:, :2])                       # onsets, peak times (samples)
     ok = np.isfinite(ref)
+    np.testing.assert_allclose(fast[:, 2][ok[:, 2]], ref[:, 2][ok[:, 2]], rtol=1e-9, atol=1e-9)   # levels (dB)
     np.testing.assert_allclose(fast[:, 3:5][ok[:, 3:5]], ref[:, 3:5][ok[:, 3:5]], rtol=1e-9, atol=1e-9)   # dB
     np.testing.assert_allclose(fast[:, 5:26][ok[:, 5:26]], ref[:, 5:26][ok[:, 5:26]], rtol=0, atol=1e-17)   # s
     np.testing.assert_allclose(fast[:, 26:][ok[:, 26:]], ref[:, 26:][ok[:, 26:]], rtol=1e-9, atol=1e-12)
@@ -208,7 +209,7 @@ def test_impacts_and_gcc_match_the_whole_clip_reference(name):
     ref_t, ref_db = _ref_peaks(audio, FS, PeakPickerConfig())
     peaks = detect_bounce_peaks(audio, FS, clip=clip)
     np.testing.assert_array_equal(peaks.times_s, ref_t)
-    np.testing.assert_array_equal(peaks.levels_db, ref_db)
+    np.testing.assert_allclose(peaks.levels_db, ref_db, rtol=1e-9, atol=1e-9)   # filtered on another path
 
 
 @pytest.mark.skipif(not (DATA_S / "split.json").is_file(), reason="needs the generated dataset data/S")

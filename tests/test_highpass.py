@@ -1,5 +1,6 @@
-"""perception.highpass: the shared high-pass gives the whole-clip filters' samples (zero phase: identical to
-scipy's sosfiltfilt; causal and windowed: within rounding), wherever the windows lie and however they are reused."""
+"""perception.highpass: the shared high-pass gives the whole-clip filters' samples (its compiled loops against scipy's:
+the same recurrence, equal to rounding; windowed: within rounding), wherever the windows lie and however they are
+reused."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 from scipy import signal
 
 from perception.highpass import HighpassedClip, highpass_sos, settle_samples, sosfilt, zero_phase
+from tests.tolerances import assert_within_rounding, summation_bound
 
 FS = 48000.0
 CORNER = 1000.0
@@ -22,33 +24,41 @@ def _clip(n: int = 30000, seed: int = 0) -> np.ndarray:
     return x.astype(np.float32)
 
 
+def _same_recurrence(a: np.ndarray, b: np.ndarray, sections: int = 2) -> None:
+    """Two compiled runs of the same float64 filter recurrence (ours and scipy's C loop): equal where both compilers
+    evaluate it alike (x86-64 here: bit for bit), else within rounding: 5 multiply-adds per section and sample,
+    carried over the filter's memory, 1 / (1 - r) = 20 samples for the slowest pole r = 0.951 of the filter at fs / 48.
+    """
+    assert_within_rounding(a, b, summation_bound(5 * sections * 20, np.max(np.abs(b)), np.float64), "filter")
+
+
 def _close(a: np.ndarray, b: np.ndarray) -> float:
     """Largest difference relative to the largest magnitude of b."""
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
-def test_compiled_sosfilt_is_scipys_bit_for_bit():
+def test_compiled_sosfilt_is_scipys_recurrence():
     sos = highpass_sos(CORNER, FS)
     x32 = _clip(4000, seed=3)
     for x in (x32, x32.astype(np.float64), x32[2], x32[:, ::-1], np.stack([x32, 2 * x32])):
         y = sosfilt(sos, x)
         assert y.dtype == np.float64 and y.shape == x.shape
-        np.testing.assert_array_equal(y, signal.sosfilt(sos, x, axis=-1))
+        _same_recurrence(y, signal.sosfilt(sos, x, axis=-1))
         zi = signal.sosfilt_zi(sos).reshape((2,) + (1,) * (x.ndim - 1) + (2,)) * x[..., :1]
         y, zf = sosfilt(sos, x, zi=zi)
         y_ref, zf_ref = signal.sosfilt(sos, x, axis=-1, zi=zi)
-        np.testing.assert_array_equal(y, y_ref)
-        np.testing.assert_array_equal(zf, zf_ref)
+        _same_recurrence(y, y_ref)
+        _same_recurrence(zf, zf_ref)
     # another filter order runs scipy's own loop, with the same result
     sos6 = signal.butter(6, CORNER, "highpass", fs=FS, output="sos")
     np.testing.assert_array_equal(sosfilt(sos6, x32), signal.sosfilt(sos6, x32, axis=-1))
 
 
-def test_zero_phase_is_scipys_sosfiltfilt_bit_for_bit():
+def test_zero_phase_is_scipys_sosfiltfilt():
     sos = highpass_sos(CORNER, FS)
     x = _clip(5000).astype(np.float64)
-    np.testing.assert_array_equal(zero_phase(sos, x), signal.sosfiltfilt(sos, x, axis=-1))
-    np.testing.assert_array_equal(zero_phase(sos, x[3]), signal.sosfiltfilt(sos, x[3]))
+    _same_recurrence(zero_phase(sos, x), signal.sosfiltfilt(sos, x, axis=-1))
+    _same_recurrence(zero_phase(sos, x[3]), signal.sosfiltfilt(sos, x[3]))
     with pytest.raises(ValueError):
         zero_phase(sos, x[:, :15])                       # not longer than the odd extension, as sosfiltfilt
 
@@ -59,14 +69,14 @@ def test_mono_filters_match_the_whole_clip_filters():
     mono = x.astype(np.float64).mean(axis=0)
     np.testing.assert_array_equal(clip.mono, mono)
     sos = signal.butter(4, CORNER, "highpass", fs=FS, output="sos")
-    np.testing.assert_array_equal(clip.mono_zero_phase(CORNER), signal.sosfiltfilt(sos, mono))
+    _same_recurrence(clip.mono_zero_phase(CORNER), signal.sosfiltfilt(sos, mono))
     causal = clip.mono_causal(CORNER)                    # from the zero-phase filter's forward pass
     ref = signal.sosfilt(sos, mono)
-    np.testing.assert_array_equal(causal[:settle_samples(CORNER, FS)], ref[:settle_samples(CORNER, FS)])
+    _same_recurrence(causal[:settle_samples(CORNER, FS)], ref[:settle_samples(CORNER, FS)])
     assert _close(causal, ref) < 1e-13
     fresh = HighpassedClip(x, FS)                        # the causal filter first, then the zero-phase one
     assert _close(fresh.mono_causal(CORNER), ref) < 1e-13
-    np.testing.assert_array_equal(fresh.mono_zero_phase(CORNER), signal.sosfiltfilt(sos, mono))
+    _same_recurrence(fresh.mono_zero_phase(CORNER), signal.sosfiltfilt(sos, mono))
     np.testing.assert_array_equal(HighpassedClip(x, FS).mono_zero_phase(30000.0), mono)   # corner out of range
 
 
@@ -78,8 +88,7 @@ def test_windows_match_the_whole_clip_zero_phase_filter(with_causal_run):
     clip = HighpassedClip(x, FS)
     if with_causal_run:                                  # windows inside it reuse it as their forward pass
         run = clip.channels_causal(CORNER, 2000, 26000)
-        np.testing.assert_array_equal(run, signal.sosfilt(highpass_sos(CORNER, FS), x[:, 2000:26000].astype(float),
-                                                          axis=-1))
+        _same_recurrence(run, signal.sosfilt(highpass_sos(CORNER, FS), x[:, 2000:26000].astype(float), axis=-1))
     spans = [(0, 300), (40, 900), (5000, 6200), (6300, 6900), (15000, 16000), (n - 700, n), (n - 2000, n - 1500)]
     clip.prepare_channels(CORNER, spans)
     for a, b in spans + [(7000, 7100), (100, 29000)]:    # the last two are filtered when asked for

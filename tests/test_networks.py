@@ -19,6 +19,7 @@ from perception.models.networks import NETWORK_MODELS, MultimodalModel
 from perception.observation import Observation, ObservationDataset, ObservationError
 from perception.predictor import Predictor
 from perception.training import Recipe, TrainData, end_errors_cm, fit, reference_point
+from tests.tolerances import assert_within_rounding, summation_bound
 
 FS = 48000
 SPEED_OF_SOUND = 343.0
@@ -89,7 +90,8 @@ def test_gcc_features_do_not_depend_on_the_recording_lead():
 
 def test_one_drop_fast_paths_give_the_plain_forward_pass():
     """The dilated convolution as two undilated ones, the traced one-drop ensemble and the steered response of the
-    ungated frames only: the same numbers as the plain computations."""
+    ungated frames only: the plain computations' numbers, to float32 rounding (other kernels sum in other orders:
+    on an AMD EPYC without AVX-512, 884 of the 22,320 steered-response values differed by up to 8.9e-8)."""
     from types import SimpleNamespace
 
     from perception.models import inputs as mi
@@ -104,7 +106,9 @@ def test_one_drop_fast_paths_give_the_plain_forward_pass():
     calibration = SimpleNamespace(mic_positions_m=mic_positions_from_config({"radius_m": 0.04}))
     W = mi.srp_matrix(calibration.mic_positions_m, cfg, mi.SRP_AZIMUTHS_RAD)
     srp = mi.srp_frames(gcc.numpy(), calibration, cfg)
-    np.testing.assert_array_equal(srp, gcc.numpy()[..., :W.shape[0]] @ W)
+    g = gcc.numpy()[..., :W.shape[0]]
+    assert_within_rounding(srp, g @ W, summation_bound(W.shape[0], np.abs(g) @ np.abs(W)), "steered response")
+    assert np.all(srp[:, ::3] == 0.0)                                  # gated frames are skipped, not multiplied
     inputs = [torch.cat([gcc, torch.from_numpy(srp)], dim=-1), torch.randn(1, 65, 7),
               torch.randn(1, model.localisation.n_inputs)]
     with torch.no_grad():
@@ -113,8 +117,13 @@ def test_one_drop_fast_paths_give_the_plain_forward_pass():
             h = torch.randn(2, conv.in_channels, T)
             torch.testing.assert_close(_dilated_conv(conv, h), conv(h), rtol=1e-6, atol=1e-6)
         h = torch.randn(1, conv.in_channels, 93)
-        assert torch.equal(_dilated_conv(conv, h), conv(h))
-        assert torch.equal(model._traced(model.net, inputs)(*inputs), model.net(*inputs))
+        magnitude = torch.nn.functional.conv1d(h.abs(), conv.weight.abs(), conv.bias.abs(), conv.stride,
+                                               conv.padding, conv.dilation)
+        assert_within_rounding(_dilated_conv(conv, h), conv(h),
+                               summation_bound(conv.in_channels * conv.kernel_size[0] + 1, magnitude),
+                               "one-drop dilated convolution")
+        # the traced network runs the same operations; float32 tolerances (torch's defaults) for its fused kernels
+        torch.testing.assert_close(model._traced(model.net, inputs)(*inputs), model.net(*inputs))
 
 
 def test_paper_network_has_the_authors_shapes_and_size():

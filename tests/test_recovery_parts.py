@@ -241,3 +241,13 @@ def test_search_only_predicts_the_release_point_and_unknown_predictors_are_named
     assert p.name == SEARCH_ONLY
     with pytest.raises(PredictorUnavailable, match="/no/such/model.pt"):
         load_predictor("/no/such/model.pt")
+
+
+def test_a_drop_the_model_declines_is_searched_from_the_last_observed_point():
+    """A `PredictionError` (here a clip shorter than any model's window) is no traceback: the shipped model's
+    predictor answers with the last observed point and says why."""
+    obs = observe_drop(_frames(8), np.arange(20) / 30.0, np.zeros((7, 32)), 48000, _calibration(), [0.5, 0.0])
+    pred = load_predictor("multimodal").predict(obs)
+    assert pred.source == "last_observed_point" and pred.trajectory_px is None
+    assert pred.fallback_reason.startswith("audio_too_short: ")
+    np.testing.assert_allclose(pred.end_xy_m, obs.last_seen_xy_m, rtol=0, atol=1e-12)

@@ -17,7 +17,7 @@ def _pool_threads() -> list[int]:
 
 
 class _Recorder(EndPointModel):
-    """Records the thread settings its `predict_batch` runs under."""
+    """Records the thread settings its `_predict_batch` runs under."""
 
     name = "recorder"
 
@@ -25,7 +25,7 @@ class _Recorder(EndPointModel):
         self.fail = fail
         self.seen: list = []
 
-    def predict_batch(self, observations, calibration):
+    def _predict_batch(self, observations, calibration):
         self.seen.append((torch.get_num_threads(), _pool_threads()))
         if self.fail:
             raise RuntimeError("model failed")

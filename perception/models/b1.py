@@ -17,7 +17,7 @@ Configurations (`B1(...)` arguments; the registered default is the paper's):
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -75,11 +75,9 @@ class B1(EndPointModel):
         tau = np.minimum(t, T)
         return p_f[None] + v[None] * tau[:, None] - v[None] * (tau * tau / (2.0 * T))[:, None]
 
-    def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
+    def _predict_batch(self, observations: list[Observation], calibration: Calibration) -> list[Prediction]:
         out = []
         for obs in observations:
-            if not isinstance(obs, Observation):
-                raise ObservationError(f"expected Observation, got {type(obs).__name__}")
             T = self.bounce_duration_s(obs)
             track = obs.observed_px
             n_real = n_real_points(track)

@@ -39,11 +39,11 @@ import dataclasses
 import pickle
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import numpy as np
 
-from perception.acoustic_localisation import (PAIRS, SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
+from perception.acoustic_localisation import (SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
                                               check_mic_positions, localise_impacts, near_field_range,
                                               plane_wave_bearings, wrap_angle)
 from perception.highpass import HighpassedClip
@@ -68,6 +68,20 @@ DEFAULT_SEARCH_RESULT: dict[str, Any] = {
     "cv_tde_cm_mean": 3.010,
     "searched_on": "data/S train (1124 drops), 5-fold CV, seed 0",
 }
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "n_real", "last_x", "last_y", "first_x", "first_y", "disp_x", "disp_y", "last_u", "last_v", "v2_x", "v2_y",
+    "speed2", "v3_x", "v3_y", "speed3", "v5_x", "v5_y", "speed5", "vpx_u", "vpx_v", "acc_along", "acc_across",
+    "dir_x", "dir_y", "ref_azimuth", "ref_range", "n_impacts", "n_good", "bounce_s", "t_2", "t_3", "t_4", "t_last2",
+    "t_last3", "last_interval_s", "level_first", "level_last", "level_max", "level_last3", "direct_first",
+    "direct_last_rel", "drr_first", "drr_last", "drr_last3", "az_first", "q_first", "sr_first", "az_last1",
+    "q_last1", "sr_last1", "az_last2", "q_last2", "sr_last2", "az_last3", "q_last3", "sr_last3", "az_good_last",
+    "t_good_last", "level_good_last", "az_good_mean3", "tri_s_good_last", "tri_r_good_last", "tri_miss_good_last",
+    "tri_dx_good_last", "tri_dy_good_last", "tri_s_good_mean3", "tri_r_good_mean3", "tri_miss_good_mean3",
+    "tri_dx_good_mean3", "tri_dy_good_mean3", "nf_range_good_last", "nf_range_good_med3", "nf_dx_good_last",
+    "nf_dy_good_last", "b1_along",
+)
+"""The design matrix's columns, in this order for every drop (a missing value is NaN, never a missing column)."""
 TINY_REGRESSOR = {"learning_rate": 0.2, "max_iter": 20, "max_leaf_nodes": 7, "min_samples_leaf": 2,
                   "l2_regularization": 0.0, "max_features": 1.0}
 
@@ -184,7 +198,8 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
         config: B6 settings.
 
     Returns:
-        (last_xy (2,) m, direction (2,) unit, bounce_duration_s (1,), features name -> value).
+        (last_xy (2,) m, direction (2,) unit, bounce_duration_s (1,), features name -> value, in the order of
+        `FEATURE_NAMES` whatever the drop).
     """
     mics = check_mic_positions(calibration.mic_positions_m)
     centre = mics[:, :2].mean(axis=0)
@@ -193,7 +208,7 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     xy = calibration.wrist_px_to_xy(observed_px)
     last, first = xy[-1], xy[-n_real]
     d = track_direction(xy, n_real, fps)
-    f: dict[str, float] = {}
+    f: dict[str, float] = dict.fromkeys(FEATURE_NAMES, np.nan)     # fixes the order; NaN where a cue is missing
     f["n_real"] = n_real
     f["last_x"], f["last_y"] = last
     f["first_x"], f["first_y"] = first
@@ -209,8 +224,6 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
         a = (xy[-1] - 2 * xy[-2] + xy[-3]) * fps * fps
         f["acc_along"] = float(a @ d)
         f["acc_across"] = float(a[1] * d[0] - a[0] * d[1])
-    else:
-        f["acc_along"] = f["acc_across"] = np.nan
     f["dir_x"], f["dir_y"] = d
     a_ref = float(azimuth_to(last, mics))
     f["ref_azimuth"] = a_ref
@@ -264,21 +277,15 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
             s, r, miss = _ray_line(centre, a, last, d)
             f[f"tri_s_{tag}"], f[f"tri_r_{tag}"], f[f"tri_miss_{tag}"] = s, r, miss
             f[f"tri_dx_{tag}"], f[f"tri_dy_{tag}"] = s * d if np.isfinite(s) else (np.nan, np.nan)
-    else:
-        for tag in ("good_last", "good_mean3"):
-            for key in ("tri_s", "tri_r", "tri_miss", "tri_dx", "tri_dy"):
-                f[f"{key}_{tag}"] = np.nan
-        for key in ("az_good_last", "t_good_last", "level_good_last", "az_good_mean3"):
-            f[key] = np.nan
     if len(gi):                                             # range from the wavefront curvature (weak cue)
         ranges = [near_field_range(imp.delays_s[k], imp.strengths[k], mics, az[k])[0] for k in gi[-3:]]
         f["nf_range_good_last"] = ranges[-1]
         f["nf_range_good_med3"] = float(np.median(ranges))
         p_nf = centre + ranges[-1] * np.array([np.cos(az[gi[-1]]), np.sin(az[gi[-1]])])
         f["nf_dx_good_last"], f["nf_dy_good_last"] = p_nf - last
-    else:
-        f["nf_range_good_last"] = f["nf_range_good_med3"] = f["nf_dx_good_last"] = f["nf_dy_good_last"] = np.nan
     f["b1_along"] = f["speed2"] * bounce / 2.0 if np.isfinite(bounce) else np.nan   # B1's distance to rest
+    if len(f) != len(FEATURE_NAMES):
+        raise B6Error(f"drop_features set {sorted(set(f) - set(FEATURE_NAMES))}, which FEATURE_NAMES lacks")
     return last, d, np.array([bounce]), f
 
 
@@ -295,17 +302,15 @@ def design_matrix(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     n = len(observed_px)
     if len(impacts) != n:
         raise B6Error(f"{len(impacts)} impact arrays for {n} tracks")
-    rows, lasts, dirs, bounces, names = [], [], [], [], None
+    rows, lasts, dirs, bounces = [], [], [], []
     for i in range(n):
         last, d, b, f = drop_features(impacts[i], observed_px[i], calibration, config)
-        if names is None:
-            names = list(f)
-        rows.append([f[k] for k in names])
+        rows.append(list(f.values()))
         lasts.append(last)
         dirs.append(d)
         bounces.append(b[0])
-    X = np.asarray(rows, dtype=float).reshape(n, len(names or []))
-    return X, list(names or []), np.asarray(lasts).reshape(n, 2), np.asarray(dirs).reshape(n, 2), np.asarray(bounces)
+    X = np.asarray(rows, dtype=float).reshape(n, len(FEATURE_NAMES))
+    return X, list(FEATURE_NAMES), np.asarray(lasts).reshape(n, 2), np.asarray(dirs).reshape(n, 2), np.asarray(bounces)
 
 
 def to_target(offset_xy: np.ndarray, direction: np.ndarray, frame: str) -> np.ndarray:
@@ -361,6 +366,9 @@ class B6(EndPointModel):
     def __init__(self, config: B6Config, estimators: list, feature_names: list[str]):
         if len(estimators) != 2:
             raise B6Error(f"B6 needs one regressor per output (2), got {len(estimators)}")
+        if list(feature_names) != list(FEATURE_NAMES):
+            raise B6Error("this B6 was fitted on other features than this code computes (FEATURE_NAMES); refit B6 "
+                          "(perception.train --model b6)")
         self.config = config
         self.estimators = estimators
         self.feature_names = list(feature_names)
@@ -376,12 +384,7 @@ class B6(EndPointModel):
         """(n, 2) predicted end xy (m) from a design matrix (one thread)."""
         return last_xy + from_target(self.predict_targets(X), direction, self.config.target_frame)
 
-    def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
-        if not observations:
-            return []
-        for obs in observations:
-            if not isinstance(obs, Observation):
-                raise ObservationError(f"expected Observation, got {type(obs).__name__}")
+    def _predict_batch(self, observations: list[Observation], calibration: Calibration) -> list[Prediction]:
         if calibration.mic_positions_m is None:
             raise B6Error("B6 needs the calibration's microphone positions (mic_positions_m is None)")
         impacts = np.stack([impact_array(o, self.config.localiser) for o in observations])
@@ -391,9 +394,7 @@ class B6(EndPointModel):
     def predict_from_impacts(self, impacts: np.ndarray, observed: np.ndarray, calibration: Calibration
                              ) -> list[Prediction]:
         """Predictions from precomputed (n, max_impacts, 47) impact arrays and (n, 65, 2) tracks."""
-        X, names, last, d, bounce = design_matrix(impacts, observed, calibration, self.config)
-        if names != self.feature_names:
-            raise B6Error("the features of this code differ from the ones the model was fitted on; refit B6")
+        X, _, last, d, bounce = design_matrix(impacts, observed, calibration, self.config)
         end = self.predict_features(X, last, d)
         out = []
         for i in range(len(observed)):

@@ -4,6 +4,11 @@ A model maps what a robot has when the object leaves its view (`perception.obser
 `Calibration` to a `Prediction`: the 135-point complete trajectory in wrist px and the end location on the table in
 world metres. Models never see a `Truth`.
 
+Every model answers every drop of valid shape (silence, no impact, clipped audio, a dead channel, a track of one real
+point): `predict_batch` returns one `Prediction` per drop, or raises `perception.errors.PredictionError` whose
+`reason` says why (a malformed input, audio shorter than `MIN_AUDIO_SAMPLES`, a non-finite answer). The checks
+live in the concrete `predict_batch`, so no model can skip them; models implement `_predict_batch`.
+
 Registry: `MODELS` maps a model name ('b1' ... 'b6', 'multimodal') to its class; `register` adds one. Checkpoints
 (`perception.checkpoint`) store a model's name and `state()`, and `MODELS[name].from_state(state)` rebuilds it.
 """
@@ -15,11 +20,15 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from perception.errors import PredictionError
 from perception.observation import Calibration, Observation, ObservationError
 from perception.threads import single_threaded
 from perception.trajectory import OBSERVED_LEN
 
 COMPLETE_LEN = 135
+MIN_AUDIO_SAMPLES = 64
+"""Shortest clip (samples, 1.3 ms at 48 kHz) a model that uses audio accepts: the onset detector's and the high-pass
+filter's least input. A capture window is 3 s."""
 
 
 @dataclass(frozen=True)
@@ -49,24 +58,45 @@ class Prediction:
 class EndPointModel(abc.ABC):
     """Base class of the multimodal model and the baselines.
 
-    Subclasses set `name` (the registry key) and implement `predict_batch`, `state` and `from_state`.
+    Subclasses set `name` (the registry key) and implement `_predict_batch`, `state` and `from_state`.
     """
 
     name: str = ""
     uses_audio: bool = True
     uses_track: bool = True
 
-    @abc.abstractmethod
     def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
-        """Predictions for several drops of one setup, in order."""
+        """Predictions for several drops of one setup, in order; each drop's answer does not depend on the others.
+
+        Raises:
+            PredictionError: a drop the model cannot answer (`reason`: `invalid_observation`, `audio_too_short`,
+                `non_finite_output`); the message names the drop's index in the batch.
+        """
+        observations = list(observations)
+        for i, obs in enumerate(observations):
+            if not isinstance(obs, Observation):
+                raise ObservationError(f"drop {i}: expected a perception.observation.Observation, got "
+                                       f"{type(obs).__name__}")
+            if self.uses_audio and obs.audio.shape[1] < MIN_AUDIO_SAMPLES:
+                raise PredictionError(f"drop {i}: {obs.audio.shape[1]} audio samples; {self.name} needs at least "
+                                      f"{MIN_AUDIO_SAMPLES}", "audio_too_short")
+        if not isinstance(calibration, Calibration):
+            raise ObservationError(f"expected a perception.observation.Calibration, got {type(calibration).__name__}")
+        if not observations:
+            return []
+        predictions = self._predict_batch(observations, calibration)
+        for i, p in enumerate(predictions):
+            if not (np.all(np.isfinite(p.trajectory_px)) and np.all(np.isfinite(p.end_xy_m))):
+                raise PredictionError(f"drop {i}: {self.name} gave a non-finite prediction", "non_finite_output")
+        return predictions
+
+    @abc.abstractmethod
+    def _predict_batch(self, observations: list[Observation], calibration: Calibration) -> list[Prediction]:
+        """Predictions for a non-empty list of checked Observations of one setup, in order."""
 
     def predict(self, observation: Observation, calibration: Calibration) -> Prediction:
         """The prediction for one drop (the robot's case), computed on one thread (`perception.threads`: a single
         drop's work is too small to gain from more; on two cores two threads make it slower)."""
-        if not isinstance(observation, Observation):
-            raise ObservationError(f"expected a perception.observation.Observation, got {type(observation).__name__}")
-        if not isinstance(calibration, Calibration):
-            raise ObservationError(f"expected a perception.observation.Calibration, got {type(calibration).__name__}")
         with single_threaded():
             return self.predict_batch([observation], calibration)[0]
 

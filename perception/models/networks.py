@@ -30,7 +30,7 @@ from perception.highpass import HighpassedClip
 from perception.models import inputs as mi
 from perception.models import nets
 from perception.models.base import EndPointModel, Prediction, register
-from perception.observation import Calibration, Observation, ObservationError
+from perception.observation import Calibration, Observation
 from perception.trajectory import TrackNormalizer, from_relative, make_relative
 
 CONFIGS = ("default", "paper")
@@ -66,6 +66,9 @@ class LocalisationInput:
         from perception.models import b6
 
         self.config = b6.B6Config.from_dict(b6_config) if b6_config else b6.B6Config()
+        if names is not None and list(names) != list(b6.FEATURE_NAMES):
+            raise ValueError("the localisation features this model was trained with differ from those this code "
+                             "computes (perception.models.b6.FEATURE_NAMES); retrain it")
         self.names = list(names) if names is not None else None
         self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
         self.std = None if std is None else np.asarray(std, dtype=np.float64)
@@ -86,10 +89,7 @@ class LocalisationInput:
     def raw(self, impacts: np.ndarray, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
         from perception.models import b6
 
-        X, names, *_ = b6.design_matrix(impacts, observed_px, calibration, self.config)
-        if self.names is not None and names != self.names:
-            raise ValueError("the localisation features differ from those the model was trained with")
-        return X
+        return b6.design_matrix(impacts, observed_px, calibration, self.config)[0]
 
     def fit(self, X: np.ndarray, names: list[str]) -> None:
         """Fit the input statistics on the training split's (n, F) features (NaN: missing)."""
@@ -316,12 +316,7 @@ class NetworkModel(EndPointModel):
             self._trace_cache[key] = fn
         return fn
 
-    def predict_batch(self, observations: Sequence[Observation], calibration: Calibration) -> list[Prediction]:
-        if not observations:
-            return []
-        for o in observations:
-            if not isinstance(o, Observation):
-                raise ObservationError(f"expected Observations, got {type(o).__name__}")
+    def _predict_batch(self, observations: list[Observation], calibration: Calibration) -> list[Prediction]:
         observed = np.stack([o.observed_px for o in observations])
         audio, impacts = [], []
         for o in observations:
