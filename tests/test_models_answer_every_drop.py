@@ -161,10 +161,15 @@ def test_b6_features_have_one_order_and_length_whatever_the_drop(cases, drop):
     assert LocalisationInput.N_FEATURES == len(FEATURE_NAMES)
 
 
-def test_a_model_fitted_on_other_features_is_refused_at_load():
+def test_a_model_fitted_on_other_features_is_refused_when_it_predicts(drop):
+    """Refused with the reason, not answered with columns in the wrong places (B6 and LocalisationInput also serve
+    synthetic design matrices, so the check is at prediction from observations)."""
     from perception.models.b6 import B6, B6Config, B6Error
 
+    obs, calib = drop
+    cfg = B6Config()
+    impacts = impact_array(obs, cfg.localiser)[None]
     with pytest.raises(B6Error, match="refit B6"):
-        B6(B6Config(), [None, None], list(FEATURE_NAMES[::-1]))
+        B6(cfg, [None, None], list(FEATURE_NAMES[::-1])).predict_from_impacts(impacts, obs.observed_px[None], calib)
     with pytest.raises(ValueError, match="retrain"):
-        LocalisationInput(names=list(FEATURE_NAMES[1:]))
+        LocalisationInput(names=list(FEATURE_NAMES[1:])).raw(impacts, obs.observed_px[None], calib)

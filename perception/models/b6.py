@@ -366,9 +366,6 @@ class B6(EndPointModel):
     def __init__(self, config: B6Config, estimators: list, feature_names: list[str]):
         if len(estimators) != 2:
             raise B6Error(f"B6 needs one regressor per output (2), got {len(estimators)}")
-        if list(feature_names) != list(FEATURE_NAMES):
-            raise B6Error("this B6 was fitted on other features than this code computes (FEATURE_NAMES); refit B6 "
-                          "(perception.train --model b6)")
         self.config = config
         self.estimators = estimators
         self.feature_names = list(feature_names)
@@ -394,6 +391,9 @@ class B6(EndPointModel):
     def predict_from_impacts(self, impacts: np.ndarray, observed: np.ndarray, calibration: Calibration
                              ) -> list[Prediction]:
         """Predictions from precomputed (n, max_impacts, 47) impact arrays and (n, 65, 2) tracks."""
+        if self.feature_names != list(FEATURE_NAMES):
+            raise B6Error("this B6 was fitted on other features than this code computes (FEATURE_NAMES); refit B6 "
+                          "(perception.train --model b6)")
         X, _, last, d, bounce = design_matrix(impacts, observed, calibration, self.config)
         end = self.predict_features(X, last, d)
         out = []

@@ -66,9 +66,6 @@ class LocalisationInput:
         from perception.models import b6
 
         self.config = b6.B6Config.from_dict(b6_config) if b6_config else b6.B6Config()
-        if names is not None and list(names) != list(b6.FEATURE_NAMES):
-            raise ValueError("the localisation features this model was trained with differ from those this code "
-                             "computes (perception.models.b6.FEATURE_NAMES); retrain it")
         self.names = list(names) if names is not None else None
         self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
         self.std = None if std is None else np.asarray(std, dtype=np.float64)
@@ -89,6 +86,9 @@ class LocalisationInput:
     def raw(self, impacts: np.ndarray, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
         from perception.models import b6
 
+        if self.names is not None and self.names != list(b6.FEATURE_NAMES):
+            raise ValueError("the localisation features this model was trained with differ from those this code "
+                             "computes (perception.models.b6.FEATURE_NAMES); retrain it")
         return b6.design_matrix(impacts, observed_px, calibration, self.config)[0]
 
     def fit(self, X: np.ndarray, names: list[str]) -> None:
