@@ -1,13 +1,14 @@
 """`python -m demo.run SCENARIO.yaml`: seeded closed-loop trials of drop and recovery, with figures and files.
 
     python -m demo.run scenarios/cube_30cm.yaml                       # 20 trials, the shipped multimodal model
-    python -m demo.run cube_30cm --trials 100 --seed 1000 --report out/report.json --video out/run.mp4
+    python -m demo.run cube_30cm --trials 100 --seed 1000100 --report out/report.json --video out/run.mp4
     python -m demo.run cube_30cm --predictor search-only              # the release point instead of a prediction
 
 Prints every step of every episode as one line (unless --quiet), a progress line per trial (outcome, reason, end
 error, times) and a summary table; writes the JSON report (--report, layout in `demo.report`), the top-down plot
 (--plot, by default next to the report), the MP4 of both cameras (--video) and the events as JSON lines (--events).
-Trial k uses seed S + k (--seed S). With --rerun PATH.rrd (needs the optional extra: pip install 'dropfind[rerun]')
+Trial k uses seed S + k (--seed S; by default the first seed of the registry's `demo` block, `rig.seeds`, which no
+dataset uses). With --rerun PATH.rrd (needs the optional extra: pip install 'dropfind[rerun]')
 the episodes are also logged for the Rerun viewer.
 
 A user error (unknown scenario or key, bad value, missing checkpoint, bad --trials) prints one line on stderr and
@@ -20,9 +21,13 @@ import sys
 import time
 from pathlib import Path
 
+from rig.seeds import block
+
 DEFAULT_TRIALS = 20
 """Default trial count: about two minutes on this 2-core machine while it also generates data (about 6 s per
-trial); the seeded success-rate regression runs the same 20."""
+trial)."""
+DEFAULT_SEED = block("demo").start
+"""First seed of the default trials: the registry's demo block, so the demo never replays a training drop."""
 
 
 class _UserError(Exception):
@@ -57,7 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario YAML path or bundled name (cube_30cm, unreachable, off_table, ...)")
     p.add_argument("--trials", type=_positive_int, default=DEFAULT_TRIALS,
                    help=f"number of trials (default {DEFAULT_TRIALS})")
-    p.add_argument("--seed", type=_seed, default=0, help="seed of the first trial; trial k uses seed + k (default 0)")
+    p.add_argument("--seed", type=_seed, default=DEFAULT_SEED,
+                   help=f"seed of the first trial; trial k uses seed + k (default {DEFAULT_SEED}, the registry's demo "
+                        "block: no dataset's drop)")
     p.add_argument("--report", type=Path, help="write the JSON report here")
     p.add_argument("--plot", type=Path, help="write the top-down plot here (default: next to --report)")
     p.add_argument("--video", type=Path, help="write an MP4 of the wrist and ceiling cameras here")

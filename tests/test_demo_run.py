@@ -11,6 +11,7 @@ import pytest
 
 from demo.report import REPORT_KEYS, TRIAL_KEYS
 from demo.run import main
+from rig.seeds import block
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -70,17 +71,18 @@ def test_rerun_recording_holds_the_episode(tmp_path, capsys):
 
 def test_report_layout_plot_and_events(tmp_path, capsys):
     report, events = tmp_path / "out" / "report.json", tmp_path / "out" / "events.jsonl"
-    assert main(["unreachable", "--trials", "2", "--seed", "3", "--predictor", "search-only", "--report",
+    s = block("ci").start + 3
+    assert main(["unreachable", "--trials", "2", "--seed", str(s), "--predictor", "search-only", "--report",
                  str(report), "--events", str(events), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "[1/2] seed 3: asked_for_help (out_of_reach)" in out and "[2/2] seed 4" in out
+    assert f"[1/2] seed {s}: asked_for_help (out_of_reach)" in out and f"[2/2] seed {s + 1}" in out
     assert "grasped (success_rate)" in out
     data = json.loads(report.read_text())
     assert tuple(data) == REPORT_KEYS
     assert data["scenario"] == "unreachable" and data["predictor"] == "search-only"
     assert data["success_rate"] == 0.0 and data["ask_for_help_rate"] == 1.0
     assert data["task_success_rate"] == np.mean([t["visible_at_predicted"] for t in data["trials"]])
-    assert [t["seed"] for t in data["trials"]] == [3, 4]
+    assert [t["seed"] for t in data["trials"]] == [s, s + 1]
     for t in data["trials"]:
         assert tuple(t) == TRIAL_KEYS
         assert t["outcome"] in ("grasped", "asked_for_help", "missed") and t["reason"] == "out_of_reach"
@@ -91,8 +93,8 @@ def test_report_layout_plot_and_events(tmp_path, capsys):
         assert t["wall_s"] > 0 and t["sim_s"] >= 3.0
     assert (tmp_path / "out" / "report_topdown.png").stat().st_size > 10_000
     rows = [json.loads(line) for line in events.read_text().splitlines()]
-    assert {r["trial"] for r in rows} == {3, 4}
-    assert [r["event"] for r in rows if r["trial"] == 3][:3] == ["drop", "predict", "plan"]
+    assert {r["trial"] for r in rows} == {s, s + 1}
+    assert [r["event"] for r in rows if r["trial"] == s][:3] == ["drop", "predict", "plan"]
 
 
 def test_video_has_both_cameras_side_by_side(tmp_path, capsys):

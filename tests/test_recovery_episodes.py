@@ -2,6 +2,7 @@
 
 Metrics come from the simulator's ground truth (`sim.episode_truth`, the true end position), never from what the
 recovery believes. Every episode here is also checked for zero arm-table contacts and zero envelope violations.
+Seeds come from the registry's `ci` block (`rig.seeds`): no episode replays a drop a model was trained on.
 """
 from __future__ import annotations
 
@@ -11,10 +12,13 @@ import pytest
 from demo.trial import TrialRunner
 from recovery.prediction import PredictorUnavailable, load_predictor
 from recovery.reachability import check_spot
+from rig.seeds import block
 from sim.drop import simulate_drop
 from sim.episode_drop import run_episode_drop
 from sim.scenario import load_scenario
 from sim.world import DropWorld
+
+CI = block("ci").seeds(100)
 
 
 def _assert_safe(result):
@@ -34,11 +38,11 @@ def test_the_episode_drop_is_the_dataset_drop():
     """Same frames, audio and path as `simulate_drop` (the dataset generator's), even in a reused world."""
     sc = load_scenario("cube_30cm")
     with DropWorld(sc) as world:
-        run_episode_drop(world, 5)
+        run_episode_drop(world, CI[5])
         for _ in range(300):
             world.step()
-        rec = run_episode_drop(world, 2)
-    ref = simulate_drop(sc, 2)
+        rec = run_episode_drop(world, CI[2])
+    ref = simulate_drop(sc, CI[2])
     assert np.array_equal(rec.position_m, ref.position_m)
     assert np.array_equal(rec.audio.samples, ref.audio.samples)
     assert np.array_equal(rec.wrist_frames, ref.wrist_frames)
@@ -49,7 +53,7 @@ def test_the_episode_drop_is_the_dataset_drop():
 def test_every_trial_asks_for_help_with_the_right_reason(name, reason):
     sc = load_scenario(name)
     with TrialRunner(sc, load_predictor("search-only")) as runner:
-        for seed in range(6):
+        for seed in CI[:6]:
             r = runner.run(seed)
             _assert_safe(r)
             assert (r.outcome, r.reason) == ("asked_for_help", reason), f"{name} seed {seed}: {r.extra['message']}"
@@ -77,7 +81,7 @@ def test_leaning_grasps_reach_the_unreachable_drops():
     sc = load_scenario("unreachable")
     sc = dataclasses.replace(sc, recovery=dataclasses.replace(sc.recovery, max_tilt_deg=60.0))
     with TrialRunner(sc, load_predictor("search-only")) as runner:
-        for seed in range(3):
+        for seed in CI[:3]:
             r = runner.run(seed)
             _assert_safe(r)
             assert r.outcome == "grasped", f"seed {seed}: {r.reason} {r.extra['message']}"
@@ -90,11 +94,11 @@ def test_leaning_grasps_reach_the_unreachable_drops():
 def test_the_same_seed_gives_the_same_episode():
     sc = load_scenario("cube_30cm")
     with TrialRunner(sc, load_predictor("search-only")) as runner:
-        a = runner.run(1)
-        runner.run(3)
-        b = runner.run(1)
+        a = runner.run(CI[1])
+        runner.run(CI[3])
+        b = runner.run(CI[1])
     with TrialRunner(sc, load_predictor("search-only")) as fresh:
-        c = fresh.run(1)
+        c = fresh.run(CI[1])
     for other in (b, c):
         assert other.outcome == a.outcome and other.sim_s == a.sim_s
         assert [e.name for e in other.recovery.events] == [e.name for e in a.recovery.events]
@@ -129,7 +133,7 @@ def test_success_rate_regression_search_only():
     keep-out), where asking for help is the right outcome; the grasp rate is asserted over the trials whose true end
     is reachable, and the others must ask for help with the matching reason.
     """
-    results = _success_regression("search-only", range(20))
+    results = _success_regression("search-only", CI[:20])
     reachable = [r for r, truth in results if truth.ok]
     grasped = [r for r in reachable if r.outcome == "grasped"]
     assert len(reachable) >= 15
@@ -151,7 +155,7 @@ def _model_or_skip():
 def test_success_rate_regression_multimodal():
     """The same 20 trials with the shipped multimodal model (skipped while its checkpoint is not shipped)."""
     _model_or_skip()
-    results = _success_regression(None, range(20))
+    results = _success_regression(None, CI[:20])
     reachable = [r for r, truth in results if truth.ok]
     assert sum(r.outcome == "grasped" for r in reachable) / len(reachable) >= 0.90
     lost = [r for r, _ in results if r.lost]
@@ -165,7 +169,7 @@ def test_a_lost_object_is_predicted_by_the_model(model):
     predictor = load_predictor(model) if model == "b1" else _model_or_skip()
     sc = load_scenario("cube_30cm")
     with TrialRunner(sc, predictor) as runner:
-        r = runner.run(0)                                   # seed 0 leaves the wrist view
+        r = runner.run(CI[0])                               # leaves the wrist view
     assert r.lost
     predict = next(e for e in r.recovery.events if e.name == "predict")
     assert predict.data["predictor"] == predictor.name and predict.data["source"] == predictor.name

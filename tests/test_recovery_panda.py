@@ -12,6 +12,7 @@ from demo.trial import TrialRunner
 from recovery.moves import Kinematics
 from recovery.prediction import load_predictor
 from recovery.reachability import OUT_OF_REACH, check_spot
+from rig.seeds import block
 from robots.description import load_robot_description
 from sim.scenario import RecoveryConfig, TableConfig, load_scenario
 
@@ -27,14 +28,15 @@ def test_panda_recovers_dropped_cubes_end_to_end():
     sc = load_scenario("panda_cube_30cm")
     with TrialRunner(sc, load_predictor("search-only")) as runner:
         assert runner.world.robot.name == "panda"
-        for seed in (1, 0):          # seed 1 stays in view; seed 0 leaves it (bounded search from the release point)
+        stays, leaves = block("ci").seeds(3)[0], block("ci").seeds(3)[2]
+        for seed in (stays, leaves):    # the first stays in view; the second leaves it (search from the release point)
             r = runner.run(seed)
             assert r.table_contact_steps == 0 and r.envelope_violations == 0
             assert r.outcome == "grasped", f"seed {seed}: {r.reason} {r.extra['message']}"
             assert r.held_height_m > runner.rest_height_m + 0.05          # the simulator sees it lifted
             grasp_xy = r.recovery.grasp.xyz_m[:2]
             assert np.linalg.norm(grasp_xy - r.true_end_xy_m) < 0.01        # grasped where it really lay
-            if seed == 0:
+            if seed == leaves:
                 assert r.lost and not r.visible_at_predicted and r.looks > 1
 
 
