@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception.observation import Calibration, mic_positions_from_config, rest_height_of
+from perception.observation import Calibration, rest_height_of
 from recovery.episode import ASKED_FOR_HELP, ENVELOPE_VIOLATION, GRASPED, RecoveryOutcome, recover
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
 from recovery.observation import DropObservation, observe_drop
 from recovery.prediction import EndPredictor
+from rig.mic_array import mic_positions_from_mapping
 from sim.episode_drop import run_episode_drop
 from sim.episode_truth import object_held, object_position_m
 from sim.scenario import Scenario
@@ -92,7 +93,7 @@ def robot_calibration(scenario: Scenario, release_camera, ceiling_camera) -> Cal
     """What the robot knows about its sensors: the wrist camera at the release pose (at the tracking resolution),
     the ceiling camera, the microphones' positions and the dropped object's rest height."""
     d = scenario.to_dict()
-    return Calibration(release_camera, ceiling_camera, None, mic_positions_from_config(d["microphones"]),
+    return Calibration(release_camera, ceiling_camera, None, mic_positions_from_mapping(d["microphones"]),
                        rest_height_of(d["object"]))
 
 

@@ -8,7 +8,7 @@ into the wrist camera's image frame. The mapping is exact only for points on the
 
 Calibration stills may be rendered at a higher resolution than the tracking video (see `sim.markers`); `rescaled`
 converts the homography to any other resolution of the same two cameras (pixel-centre convention, (0, 0) = centre of the
-top-left pixel, as `sim.cameras.Intrinsics.scaled`).
+top-left pixel, as `rig.cameras.Intrinsics.scaled`).
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 
 from perception.errors import CalibrationError
-from sim.markers import MarkerConfig, make_boards
+from rig.charuco import MarkerConfig, make_boards
 
 MIN_CORNERS = 4
 

@@ -574,8 +574,8 @@ class DropDataset(Sequence):
         return TrackNormalizer.from_dict(self.manifest["normalizer"])
 
     def camera(self, name: str):
-        """The `sim.cameras.PinholeCamera` 'wrist' (at the release pose) or 'ceiling', at the tracking resolution."""
-        from sim.cameras import Intrinsics, PinholeCamera
+        """The `rig.cameras.PinholeCamera` 'wrist' (at the release pose) or 'ceiling', at the tracking resolution."""
+        from rig.cameras import Intrinsics, PinholeCamera
 
         try:
             c = self.manifest["cameras"][name]

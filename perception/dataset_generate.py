@@ -161,9 +161,9 @@ def calibrate_dataset(scenario) -> dict:
             boards from the ceiling camera); the message says how many each camera found.
     """
     from perception.calibration import calibrate_from_detections, detect_charuco_corners
-    from sim.cameras import PinholeCamera
+    from rig.cameras import PinholeCamera
     from sim.drop import drop_seeds
-    from sim.markers import calibration_still_intrinsics
+    from rig.charuco import calibration_still_intrinsics
     from sim.world import DropWorld
 
     if not scenario.markers.enabled:

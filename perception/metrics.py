@@ -27,7 +27,7 @@ import numpy as np
 
 from perception.errors import PerceptionError
 from perception.observation import Calibration
-from sim.cameras import PinholeCamera, look_down_pose
+from rig.cameras import PinholeCamera, look_down_pose
 
 REPORT_HEIGHTS_M = (0.25, 0.30, 0.35, 0.45)
 DEFAULT_VIEW_HEIGHT_M = 0.30
@@ -58,7 +58,7 @@ def displacement_error_cm(pred_xy_m, true_xy_m) -> np.ndarray:
 
 
 def release_yaw_rad(calibration: Calibration) -> float:
-    """Yaw (rad) of the wrist camera at the release pose about world z, as `sim.cameras.look_down_pose` defines it
+    """Yaw (rad) of the wrist camera at the release pose about world z, as `rig.cameras.look_down_pose` defines it
     (0: image x along world +x): the azimuth of the image x axis in the world."""
     R = np.asarray(calibration.wrist_camera.T_world_cam, dtype=float)[:3, :3]
     return float(np.arctan2(R[1, 0], R[0, 0]))

@@ -26,7 +26,8 @@ from perception.calibration import TablePlaneMapping
 from perception.dataset_format import DatasetError, open_dataset
 from perception.errors import PredictionError
 from perception.trajectory import OBSERVED_LEN
-from sim.cameras import Intrinsics, PinholeCamera
+from rig.cameras import Intrinsics, PinholeCamera
+from rig.mic_array import mic_positions_from_mapping
 
 N_CHANNELS = 7
 SAMPLE_RATE_HZ = 48000
@@ -140,7 +141,7 @@ class Calibration:
 
     def __post_init__(self) -> None:
         if not isinstance(self.wrist_camera, PinholeCamera):
-            raise ObservationError(f"wrist_camera must be a sim.cameras.PinholeCamera, got {type(self.wrist_camera)}")
+            raise ObservationError(f"wrist_camera must be a rig.cameras.PinholeCamera, got {type(self.wrist_camera)}")
         T = np.asarray(self.wrist_camera.T_world_cam, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ObservationError("wrist_camera.T_world_cam must be a finite (4, 4) pose")
@@ -199,7 +200,7 @@ class Calibration:
         if explicit is not None:
             mics = np.asarray(explicit, dtype=float)
         elif "microphones" in sc:
-            mics = mic_positions_from_config(sc["microphones"])
+            mics = mic_positions_from_mapping(sc["microphones"])
         rest = rest_height_of(sc.get("object", {}))
         mapping = manifest.get("calibration", {}).get("mapping")
         return cls(camera_from_dict(cams["wrist"]),
@@ -212,24 +213,6 @@ def camera_from_dict(c: dict) -> PinholeCamera:
     K = np.asarray(c["K"], dtype=float)
     intr = Intrinsics(int(c["width"]), int(c["height"]), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
     return PinholeCamera(intr, np.asarray(c["T_world_cam"], dtype=float))
-
-
-def mic_positions_from_config(mic: dict) -> np.ndarray:
-    """(7, 3) world microphone positions in channel order from a scenario's `microphones` section (as a mapping).
-
-    Geometry of `sim.audio.config.MicArrayConfig`: microphone 0 at the centre, 1..6 on the circle at 60° steps,
-    microphone 1 at +y of the array frame, then clockwise seen from above; the frame turned by `yaw_deg` about z.
-    Per-drop gain/delay mismatches are unknown to the robot and not included.
-    """
-    r = float(mic.get("radius_m", 0.040))
-    angles = np.radians(90.0 - 60.0 * np.arange(6))           # +y first, then clockwise
-    local = np.vstack([[0.0, 0.0], np.column_stack([r * np.cos(angles), r * np.sin(angles)])])
-    yaw = np.radians(float(mic.get("yaw_deg", 0.0)))
-    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    xy = local @ R.T + np.asarray(mic.get("centre_xy_m", (0.45, -0.35)), dtype=float)
-    geo = np.column_stack([xy, np.full(7, float(mic.get("height_m", 0.04)))])
-    order = [int(i) for i in mic.get("channel_order", range(7))]
-    return geo[order]
 
 
 def rest_height_of(obj: dict) -> float:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.errors import TrackingError
-from sim.config import bounded
+from rig.config import bounded
 
 
 @dataclass(frozen=True)

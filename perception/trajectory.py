@@ -375,7 +375,7 @@ def pixels_to_table_xy(uv: np.ndarray, H_px_from_table: np.ndarray) -> np.ndarra
 def end_point_world(complete: np.ndarray, wrist_camera: Any, plane_z_m: float = 0.0) -> np.ndarray:
     """(2,) world xy (m) of the end point, back-projected with the wrist camera's homography of plane z = plane_z_m.
 
-    `wrist_camera` is the `sim.cameras.PinholeCamera` at the release pose and the track's resolution. The tracked
+    `wrist_camera` is the `rig.cameras.PinholeCamera` at the release pose and the track's resolution. The tracked
     point is the silhouette centre of an object whose centre lies above the table: pass its centre height (0.015 m
     for the 3 cm cube at rest) to remove most of the parallax that the table plane (0.0) leaves.
     """

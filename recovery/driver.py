@@ -23,7 +23,7 @@ from robots.description import RobotDescription
 
 if TYPE_CHECKING:  # imported lazily: the envelope needs Pinocchio, the camera type lives in sim
     from recovery.envelope import SafetyEnvelope
-    from sim.cameras import PinholeCamera
+    from rig.cameras import PinholeCamera
 
 
 def _frozen_array(value, shape: tuple[int, ...] | None, name: str, dtype=float) -> np.ndarray:

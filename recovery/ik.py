@@ -164,7 +164,7 @@ def solve_view_pose(robot: RobotDescription, target_xy_m, height_m: float, yaw_r
     """Joints that put the wrist camera `height_m` from the table point `target_xy_m` along its optical axis, looking
     at it: straight down from that height when `tilt_rad` is 0.
 
-    The camera frame (OpenCV axes) gets the orientation of `sim.cameras.look_down_pose(..., yaw)` (optical axis along
+    The camera frame (OpenCV axes) gets the orientation of `rig.cameras.look_down_pose(..., yaw)` (optical axis along
     world -z, image x along (cos yaw, sin yaw, 0)), leaned by `tilt_rad` away from the base (towards it when
     negative; `robots.kinematics.tilt_towards`): the camera then sits `height_m * cos(tilt)` above the table and
     `height_m * |sin(tilt)|` nearer the base (farther when negative), and the point stays on the optical axis at the same distance, so the

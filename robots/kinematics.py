@@ -56,7 +56,7 @@ def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:
 def look_down_camera_rotation(yaw_rad: float = 0.0) -> np.ndarray:
     """(3, 3) orientation of an OpenCV camera frame looking straight down (optical z = world -z), turned by `yaw_rad`.
 
-    At yaw 0 the image x axis points along world +x and image y along world -y (as `sim.cameras.look_down_pose`).
+    At yaw 0 the image x axis points along world +x and image y along world -y (as `rig.cameras.look_down_pose`).
     """
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])

@@ -17,7 +17,7 @@ from sim.errors import ReleasePoseError
 def look_down_rotation(yaw_rad: float = 0.0, description: RobotDescription | None = None) -> np.ndarray:
     """(3, 3) orientation of the grasp frame when the wrist camera looks straight down, turned by `yaw_rad`.
 
-    The camera then has exactly `sim.cameras.look_down_pose(..., yaw_rad)`'s orientation: at yaw 0 the image x axis
+    The camera then has exactly `rig.cameras.look_down_pose(..., yaw_rad)`'s orientation: at yaw 0 the image x axis
     points along world +x and image y along world -y. On the Gen3 (the default description) the grasp frame and
     end_effector_link share their axes, which are the camera's turned by pi about z: end_effector_link x points along
     world -x and its y (the side the camera sits on, 0.056 m off the flange axis) along world +y; the fingers close

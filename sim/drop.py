@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.cameras import PinholeCamera
 from sim.audio.synth import AudioClip, synthesize_drop_audio
-from sim.cameras import PinholeCamera
 from sim.contacts import ContactLog, Impact
 from sim.errors import SimError
 from sim.scenario import Scenario, load_scenario

@@ -96,7 +96,7 @@ def plot_path(record, path: Path) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon, Rectangle
 
-    from sim.audio.mic_array import mic_positions_m
+    from rig.mic_array import mic_positions_m
 
     sc = record.scenario
     fig, ax = plt.subplots(figsize=(7, 5.4), dpi=120)

@@ -22,8 +22,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from rig.cameras import PinholeCamera
 from sim.bullet import connect, pb
-from sim.cameras import PinholeCamera
 from sim.objects import ObjectGeometry
 
 BACKGROUND_CACHE_SIZE = 8

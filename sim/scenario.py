@@ -14,11 +14,13 @@ from typing import Literal
 
 import yaml
 
+from rig.charuco import MarkerConfig
+from rig.config import bounded, from_mapping, to_mapping
+from rig.errors import ConfigError
+from rig.mic_array import MicArrayConfig
 from robots.description import available_descriptions
-from sim.audio.config import AudioConfig, MicArrayConfig
-from sim.config import bounded, from_mapping, to_mapping
+from sim.audio.config import AudioConfig
 from sim.errors import ScenarioError
-from sim.markers import MarkerConfig
 
 
 @dataclass(frozen=True)
@@ -291,10 +293,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
     try:
         return from_mapping(Scenario, data)
-    except ScenarioError as exc:
+    except ConfigError as exc:
         raise ScenarioError(f"{path.name}: {exc}") from None
 
 
 def scenario_from_dict(data: dict) -> Scenario:
     """Validate a scenario given as a mapping (as stored in dataset metadata)."""
-    return from_mapping(Scenario, data)
+    try:
+        return from_mapping(Scenario, data)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from robots.description import RobotDescription
 from sim.arm import SimulatedArm
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
 from sim.rendering import CompositingRenderer
 from sim.scenario import Scenario
 from sim.scene import Scene

@@ -28,11 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig.cameras import PinholeCamera
 from robots.description import RobotDescription, load_robot_description
 from sim.arm import SimulatedArm
 from sim.arm_pose import solve_look_down_pose
 from sim.bullet import client_id, connect, pb
-from sim.cameras import PinholeCamera
 from sim.contacts import ContactLog
 from sim.scenario import Scenario
 from sim.scene import ObjectState, Scene

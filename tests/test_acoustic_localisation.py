@@ -8,11 +8,11 @@ import pytest
 from perception.acoustic_localisation import (PAIRS, ImpactSet, LocalisationError, LocaliserConfig, azimuth_to,
                                               detect_onsets, expected_delays, localise_impacts, pair_delays,
                                               plane_wave_bearing, wrap_angle)
-from perception.observation import mic_positions_from_config
+from rig.mic_array import mic_positions_from_mapping
 
 FS = 48000
 C = 343.0
-MICS = mic_positions_from_config({"radius_m": 0.04, "centre_xy_m": (0.45, -0.35), "height_m": 0.04})
+MICS = mic_positions_from_mapping({"radius_m": 0.04, "centre_xy_m": (0.45, -0.35), "height_m": 0.04})
 
 
 def _click(n: int, rng) -> np.ndarray:

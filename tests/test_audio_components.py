@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from scipy import signal as ssig
 
+from rig.mic_array import mic_positions_m
 from sim.audio.config import FrictionSoundConfig, ImpactSoundConfig, MicArrayConfig, TablePlateConfig
 from sim.audio.friction import friction_frames
-from sim.audio.mic_array import mic_positions_m
 from sim.audio.modal import draw_hits, force_train, modal_response, plate_modes
 from sim.audio.noise import diffuse_noise
 from sim.audio.propagation import render_batch, table_image_paths

@@ -5,8 +5,8 @@ import numpy as np
 import pyroomacoustics as pra
 import pytest
 
+from rig.mic_array import mic_positions_m
 from sim.audio.config import MicArrayConfig, RoomConfig
-from sim.audio.mic_array import mic_positions_m
 from sim.audio.room import RoomReverb, complete_distance_m
 
 MICS = mic_positions_m(MicArrayConfig())

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from rig.config import from_mapping
+from rig.errors import ConfigError
 from sim.audio.config import AudioConfig, ClockConfig, MicArrayConfig, NoiseConfig, RoomConfig
 from sim.audio.synth import synthesize_drop_audio
-from sim.config import from_mapping
 from sim.contacts import ContactLog
-from sim.errors import ScenarioError
 
 FS = 48000
 C = 343.0
@@ -245,7 +245,7 @@ def test_impact_after_the_clip_is_left_out():
     ({"clock": {"lead_range_s": [0.1]}}, "clock.lead_range_s"),
 ])
 def test_config_errors_name_the_key(data, key):
-    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         from_mapping(AudioConfig, data)
 
 
@@ -253,9 +253,9 @@ def test_config_loads_and_mic_config_validates():
     cfg = from_mapping(AudioConfig, {"room": {"rt60_s": 0.5}, "noise": {"ambient_level_db_spl": 50}})
     assert cfg.room.rt60_s == 0.5 and cfg.noise.ambient_level_db_spl == 50.0 and cfg.sample_rate_hz == 48000
     assert from_mapping(MicArrayConfig, {"channel_order": [0, 2, 1, 3, 4, 5, 6]}).channel_order[1] == 2
-    with pytest.raises(ScenarioError, match="channel_order"):
+    with pytest.raises(ConfigError, match="channel_order"):
         from_mapping(MicArrayConfig, {"channel_order": [0, 1, 1, 3, 4, 5, 6]})
-    with pytest.raises(ScenarioError, match="radius_m"):
+    with pytest.raises(ConfigError, match="radius_m"):
         from_mapping(MicArrayConfig, {"radius_m": 0.5})
 
 

@@ -15,8 +15,9 @@ from scipy.io import wavfile
 
 from perception.authors_import import import_authors, load_calibration_file
 from perception.dataset_format import DatasetError, open_dataset
-from perception.observation import Calibration, ObservationDataset, ObservationError, mic_positions_from_config
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+from perception.observation import Calibration, ObservationDataset, ObservationError
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.mic_array import mic_positions_from_mapping
 
 IDS = {"train": [1, 2, 3, 5, 8], "val": [4], "test": [7]}
 
@@ -48,7 +49,7 @@ def _archive(root: Path, float_wav_id: int = 5) -> Path:
 
 def _calibration() -> Calibration:
     cam = PinholeCamera(Intrinsics.from_hfov(640, 480, np.radians(60)), look_down_pose([0.5, 0.0, 0.5]))
-    return Calibration(cam, mic_positions_m=mic_positions_from_config({}), object_rest_height_m=0.015)
+    return Calibration(cam, mic_positions_m=mic_positions_from_mapping({}), object_rest_height_m=0.015)
 
 
 def test_round_trip_with_a_calibration(tmp_path):

@@ -11,7 +11,7 @@ from perception.models import MODELS, load_all
 from perception.models.b1 import B1
 from perception.observation import Calibration, Observation, ObservationDataset, ObservationError
 from perception.track_features import end_velocity, n_real_points
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 FS = 48000
 

@@ -9,10 +9,11 @@ from pybullet_utils import bullet_client
 from perception.calibration import (TablePlaneMapping, apply_homography, calibrate_from_detections,
                                     calibrate_table_plane, detect_charuco_corners)
 from perception.errors import CalibrationError
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
-from sim.config import from_mapping
-from sim.errors import ScenarioError
-from sim.markers import MarkerConfig, add_charuco_boards, calibration_still_intrinsics
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.charuco import MarkerConfig, calibration_still_intrinsics
+from rig.config import from_mapping
+from rig.errors import ConfigError
+from sim.markers import add_charuco_boards
 
 WRIST_640 = PinholeCamera(Intrinsics(640, 480, 653.7, 653.7, 319.5, 239.5), look_down_pose([0.5, 0.056, 0.43]))
 CEILING_640 = PinholeCamera(Intrinsics.from_hfov(640, 480, 2.0 * np.arctan(0.8 / 1.5)), look_down_pose([0.5, 0.0, 1.5]))
@@ -139,13 +140,13 @@ def test_rescaled_matches_rendering_at_the_other_resolution(world):
 
 def test_marker_config_rules():
     assert from_mapping(MarkerConfig, {}) == MarkerConfig()
-    with pytest.raises(ScenarioError, match="dictionary"):
+    with pytest.raises(ConfigError, match="dictionary"):
         from_mapping(MarkerConfig, {"squares_x": 8, "squares_y": 6})  # 4 x 24 markers > 50
-    with pytest.raises(ScenarioError, match="overlap"):
+    with pytest.raises(ConfigError, match="overlap"):
         from_mapping(MarkerConfig, {"centres_xy_m": [[0.4, 0.0], [0.45, 0.0], [0.4, 0.2], [0.6, 0.2]]})
-    with pytest.raises(ScenarioError, match="DICT_4X4_50"):
+    with pytest.raises(ConfigError, match="DICT_4X4_50"):
         from_mapping(MarkerConfig, {"dictionary": "DICT_ARUCO_ORIGINAL"})
-    with pytest.raises(ScenarioError, match="expected 4 elements"):
+    with pytest.raises(ConfigError, match="expected 4 elements"):
         from_mapping(MarkerConfig, {"centres_xy_m": [[0.4, 0.0]]})
 
 
@@ -172,5 +173,5 @@ def test_calibration_still_resolution():
     still = calibration_still_intrinsics(CEILING_640.intrinsics.scaled(320, 240), 1.5, CONFIG)
     assert (still.width, still.height) == (1280, 960)
     assert still.fx / 1.5 >= CONFIG.min_px_per_m_for_detection(3.0)
-    with pytest.raises(ScenarioError, match="positive"):
+    with pytest.raises(ConfigError, match="positive"):
         calibration_still_intrinsics(WRIST_640.intrinsics, 0.0, CONFIG)

@@ -19,7 +19,7 @@ from perception.checkpoint import checkpoints_dir, load_checkpoint
 from perception.dataset_format import DROPS_DIR, read_drop_file, write_drop_file
 from perception.models import load_all
 from perception.observation import (TRUTH_FIELDS, Calibration, Observation, ObservationDataset, ObservationError)
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 
 def _alter(key: str, arr: np.ndarray, rng) -> np.ndarray:

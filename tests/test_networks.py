@@ -38,7 +38,7 @@ def _impact_clip(delays_samples, onset: int = 40000, n: int = 144000, seed: int 
 def test_gcc_lags_match_the_array_geometry():
     """A far source in the table plane: each pair's GCC-PHAT peak is at the geometric delay (to a sample)."""
     from sim.audio.config import MicArrayConfig
-    from sim.audio.mic_array import mic_positions_m
+    from rig.mic_array import mic_positions_m
 
     mics = mic_positions_m(MicArrayConfig())
     for azimuth_deg in (20.0, 135.0, 250.0):
@@ -58,7 +58,7 @@ def test_steered_response_peaks_at_the_source_azimuth():
     """SRP-PHAT from the GCC frames (the fixed map built from the microphone positions) points at the source,
     within the 3° grid and the whole-sample delays of the synthetic clip."""
     from sim.audio.config import MicArrayConfig
-    from sim.audio.mic_array import mic_positions_m
+    from rig.mic_array import mic_positions_m
 
     from perception.gcc_features import srp_matrix
     from perception.models.inputs import SRP_AZIMUTHS_RAD
@@ -96,14 +96,14 @@ def test_one_drop_fast_paths_give_the_plain_forward_pass():
 
     from perception.models import inputs as mi
     from perception.models.layers import _dilated_conv
-    from perception.observation import mic_positions_from_config
+    from rig.mic_array import mic_positions_from_mapping
 
     torch.manual_seed(0)
     model = MultimodalModel(ref_xy=(0.5, 0.0))
     cfg = model.gcc
     gcc = torch.randn(1, cfg.n_frames, cfg.n_features)
     gcc[:, ::3, :len(PAIRS) * cfg.n_lags] = 0.0                       # gated frames
-    calibration = SimpleNamespace(mic_positions_m=mic_positions_from_config({"radius_m": 0.04}))
+    calibration = SimpleNamespace(mic_positions_m=mic_positions_from_mapping({"radius_m": 0.04}))
     W = mi.srp_matrix(calibration.mic_positions_m, cfg, mi.SRP_AZIMUTHS_RAD)
     srp = mi.srp_frames(gcc.numpy(), calibration, cfg)
     g = gcc.numpy()[..., :W.shape[0]]

@@ -168,7 +168,7 @@ def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_d
     from recovery.context import Sighting
     from recovery.driver import WristFrame
     from robots.kinematics import tilt_towards
-    from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+    from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
     T = look_down_pose([0.5, 0.1, 0.3], np.radians(camera_yaw_deg))
     T[:3, :3] = tilt_towards(T[:3, :3], [0.5, 0.1], np.radians(tilt_deg))
@@ -197,7 +197,7 @@ def _frames(visible_until: int, n: int = 20) -> np.ndarray:
 
 def _calibration():
     from perception.observation import Calibration
-    from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+    from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
     return Calibration(PinholeCamera(Intrinsics(160, 120, 163.4, 163.4, 79.5, 59.5), look_down_pose([0.5, 0, 0.45])))
 

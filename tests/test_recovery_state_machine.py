@@ -17,9 +17,9 @@ from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
 from recovery.observation import DropObservation
 from recovery.prediction import SearchOnlyPredictor
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from robots.description import load_robot_description
 from robots.kinematics import forward_kinematics
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
 from sim.scenario import RecoveryConfig, TableConfig
 
 CUBE = 0.03

@@ -194,7 +194,7 @@ def test_look_down_pose_reaches_targets_over_the_table(xyz, yaw):
 
 
 def test_look_down_pose_matches_camera_convention():
-    from sim.cameras import look_down_pose
+    from rig.cameras import look_down_pose
     q = solve_look_down_pose(DESC, (0.5, 0.0, 0.315), yaw_rad=0.4)
     T_cam = forward_kinematics(DESC, q, DESC.camera_frame)
     np.testing.assert_allclose(T_cam[:3, :3], look_down_pose(T_cam[:3, 3], 0.4)[:3, :3], atol=1e-4)

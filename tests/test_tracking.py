@@ -8,8 +8,9 @@ from pybullet_utils import bullet_client
 
 from perception.errors import TrackingError
 from perception.tracking import ColorTracker, silhouette_centroid, track_frames
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
-from sim.markers import MarkerConfig, add_charuco_boards
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.charuco import MarkerConfig
+from sim.markers import add_charuco_boards
 
 CUBE_HALF_M = 0.015
 CUBE_RGBA = (0.8, 0.05, 0.05, 1.0)
@@ -180,9 +181,9 @@ def test_bad_frames_raise_tracking_error():
 
 
 def test_tracker_is_a_strict_config_section():
-    from sim.config import from_mapping
-    from sim.errors import ScenarioError
+    from rig.config import from_mapping
+    from rig.errors import ConfigError
 
     assert from_mapping(ColorTracker, {"min_area_px": 9.0}).min_area_px == 9.0
-    with pytest.raises(ScenarioError, match="hue_low_max"):
+    with pytest.raises(ConfigError, match="hue_low_max"):
         from_mapping(ColorTracker, {"hue_low_max": 120})

@@ -7,7 +7,7 @@ import pytest
 from perception import trajectory as tj
 from perception.calibration import TablePlaneMapping
 from perception.errors import TrajectoryError
-from sim.cameras import Intrinsics, PinholeCamera, look_down_pose
+from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 NAN = np.nan
 IDENTITY = np.eye(3)

@@ -6,7 +6,7 @@ sound), `friction` (sliding noise), `propagation` (direct and table-image paths)
 """
 from sim.audio.config import (AudioConfig, ClockConfig, FrictionSoundConfig, ImpactSoundConfig, MicArrayConfig,
                               NoiseConfig, RoomConfig, TablePlateConfig)
-from sim.audio.mic_array import mic_positions_m
+from rig.mic_array import mic_positions_m
 from sim.audio.synth import AudioClip, synthesize_drop_audio
 
 __all__ = ["AudioClip", "AudioConfig", "ClockConfig", "FrictionSoundConfig", "ImpactSoundConfig", "MicArrayConfig",

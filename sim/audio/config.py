@@ -18,52 +18,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sim.config import bounded
+from rig.config import bounded
+from rig.mic_array import MicArrayConfig  # noqa: F401 - a scenario section, defined with its geometry
 from sim.errors import ScenarioError
 
 
 def _check_range_pair(key: str, pair: tuple[float, ...]) -> None:
     if pair[0] > pair[1]:
         raise ScenarioError(f"{key}: lower end {pair[0]!r} exceeds upper end {pair[1]!r}")
-
-
-@dataclass(frozen=True)
-class MicArrayConfig:
-    """The 7-microphone array (the `microphones:` section of a scenario).
-
-    Array frame: origin at the centre microphone, z up, rotated by `yaw_deg` about the world z axis. Geometric
-    microphone 0 is the centre; 1..6 lie on the circle at 60° steps, microphone 1 at +y of the array frame and the
-    next ones clockwise seen from above: (0, r), (r sin60, r/2), (r sin60, -r/2), (0, -r), (-r sin60, -r/2),
-    (-r sin60, r/2).
-
-    Attributes:
-        centre_xy_m: world (x, y) of the centre microphone (m). The default puts the array on the table beside the
-            drop zone, away from the robot's base at the world origin.
-        height_m: height of the microphones above the table top, z = 0 (m); 0.04 is the top of an Azure Kinect
-            standing on the table.
-        yaw_deg: rotation of the array frame about world z (deg, counter-clockwise seen from above).
-        radius_m: radius of the circle of six (m); 0.040 per third-party measurements, 0.0425 per Microsoft's
-            guidance for 7-microphone circles.
-        channel_order: output channel c records geometric microphone channel_order[c]; a permutation of 0..6.
-        gain_mismatch_db_std: per-channel gain error drawn per drop, N(0, std) dB (the spec allows ±1 dB).
-        delay_mismatch_std_s: per-channel delay error drawn per drop, N(0, std) s; 2.8 µs is 1° of phase at 1 kHz
-            (the spec allows ±2°).
-    """
-
-    centre_xy_m: tuple[float, ...] = bounded((0.45, -0.35), -10.0, 10.0, length=2)
-    height_m: float = bounded(0.04, 0.0, 2.0)
-    yaw_deg: float = bounded(0.0, -180.0, 180.0)
-    radius_m: float = bounded(0.040, 0.02, 0.06)
-    channel_order: tuple[int, ...] = bounded((0, 1, 2, 3, 4, 5, 6), 0, 6, length=7)
-    gain_mismatch_db_std: float = bounded(0.5, 0.0, 3.0)
-    delay_mismatch_std_s: float = bounded(2.8e-6, 0.0, 1e-4)
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        if len(self.channel_order) != 7 or sorted(self.channel_order) != list(range(7)):
-            raise ScenarioError(f"channel_order: {list(self.channel_order)!r} is not a permutation of 0..6")
 
 
 @dataclass(frozen=True)

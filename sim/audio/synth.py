@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal as ssig
 
+from rig.mic_array import N_MICS, mic_positions_m
 from sim.audio.calibration import fs_per_pa
 from sim.audio.config import AudioConfig, MicArrayConfig
 from sim.audio.friction import friction_force, friction_frames, modal_rms_gain
-from sim.audio.mic_array import N_MICS, mic_positions_m
 from sim.audio.modal import draw_hits, force_train, modal_response
 from sim.audio.noise import background_pressure, self_noise
 from sim.audio.propagation import PAD, render_batch, table_image_paths

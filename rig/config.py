@@ -2,7 +2,7 @@
 
 Every configuration section is a frozen dataclass whose fields carry their type and, where it matters, a valid range
 (`bounded(...)`) or a set of choices (`typing.Literal`). `from_mapping` rejects unknown keys, wrong types and out-of-range
-values with a `ScenarioError` that names the dotted key and what would be valid.
+values with a `rig.errors.ConfigError` that names the dotted key and what would be valid.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import types
 import typing
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
-from sim.errors import ScenarioError
+from rig.errors import ConfigError
 
 _RANGE = "range"
 
@@ -51,11 +51,11 @@ def _describe(tp: Any) -> str:
 def _check_range(key: str, value: float, meta: typing.Mapping[str, Any]) -> None:
     lo, hi = meta.get(_RANGE, (None, None))
     if isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{key}: {value!r} is not a finite number")
+        raise ConfigError(f"{key}: {value!r} is not a finite number")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         lo_s = "-inf" if lo is None else repr(lo)
         hi_s = "inf" if hi is None else repr(hi)
-        raise ScenarioError(f"{key}: {value!r} is out of range; valid values lie in [{lo_s}, {hi_s}]")
+        raise ConfigError(f"{key}: {value!r} is out of range; valid values lie in [{lo_s}, {hi_s}]")
 
 
 def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> Any:
@@ -65,7 +65,7 @@ def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
     if origin is Literal:
         choices = get_args(tp)
         if value not in choices:
-            raise ScenarioError(f"{key}: {value!r} is not valid; choose one of {', '.join(repr(c) for c in choices)}")
+            raise ConfigError(f"{key}: {value!r} is not valid; choose one of {', '.join(repr(c) for c in choices)}")
         return value
     if origin in (typing.Union, types.UnionType):
         args = get_args(tp)
@@ -76,12 +76,12 @@ def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
                 continue
             try:
                 return _convert(key, value, arg, meta)
-            except ScenarioError:
+            except ConfigError:
                 pass
-        raise ScenarioError(f"{key}: {value!r} is not {_describe(tp)}")
+        raise ConfigError(f"{key}: {value!r} is not {_describe(tp)}")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
-            raise ScenarioError(f"{key}: expected {_describe(tp)}, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key}: expected {_describe(tp)}, got {type(value).__name__} {value!r}")
         args = get_args(tp)
         length = meta.get("length")
         if len(args) == 2 and args[1] is Ellipsis:
@@ -90,26 +90,26 @@ def _convert(key: str, value: Any, tp: Any, meta: typing.Mapping[str, Any]) -> A
             elem_types = list(args)
             length = len(args)
         if length is not None and len(value) != length:
-            raise ScenarioError(f"{key}: expected {length} elements, got {len(value)}")
+            raise ConfigError(f"{key}: expected {length} elements, got {len(value)}")
         return tuple(_convert(f"{key}[{i}]", v, t, meta) for i, (v, t) in enumerate(zip(value, elem_types)))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
         value = float(value)
         _check_range(key, value, meta)
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{key}: expected an integer, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key}: expected an integer, got {type(value).__name__} {value!r}")
         _check_range(key, value, meta)
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ScenarioError(f"{key}: expected true or false, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key}: expected true or false, got {type(value).__name__} {value!r}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ScenarioError(f"{key}: expected a string, got {type(value).__name__} {value!r}")
+            raise ConfigError(f"{key}: expected a string, got {type(value).__name__} {value!r}")
         return value
     raise TypeError(f"{key}: unsupported field type {tp!r}")
 
@@ -121,18 +121,18 @@ def from_mapping(cls: type, data: Any, prefix: str = "") -> Any:
     errors are re-raised with the section's dotted key in front.
 
     Raises:
-        ScenarioError: unknown key, wrong type or out-of-range value; the message names the dotted key.
+        ConfigError: unknown key, wrong type or out-of-range value; the message names the dotted key.
     """
     where = prefix or "scenario"
     if data is None:
         data = {}
     if not isinstance(data, typing.Mapping):
-        raise ScenarioError(f"{where}: expected a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls))}, "
+        raise ConfigError(f"{where}: expected a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls))}, "
                             f"got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in fields]
     if unknown:
-        raise ScenarioError(f"{where}: unknown key {unknown[0]!r}; valid keys are {', '.join(sorted(fields))}")
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; valid keys are {', '.join(sorted(fields))}")
     hints = get_type_hints(cls)
     kwargs = {}
     for name, value in data.items():
@@ -141,15 +141,15 @@ def from_mapping(cls: type, data: Any, prefix: str = "") -> Any:
     missing = [n for n, f in fields.items() if n not in kwargs and f.default is dataclasses.MISSING
                and f.default_factory is dataclasses.MISSING]
     if missing:
-        raise ScenarioError(f"{where}: missing required key {missing[0]!r}")
+        raise ConfigError(f"{where}: missing required key {missing[0]!r}")
     try:
         obj = cls(**kwargs)
         validate = getattr(obj, "validate", None)
         if callable(validate):
             validate()
-    except ScenarioError as exc:
+    except ConfigError as exc:
         # A section's own checks name its fields relative to the section: put the section's dotted key in front.
-        raise ScenarioError(f"{prefix}.{exc}" if prefix else str(exc)) from None
+        raise ConfigError(f"{prefix}.{exc}" if prefix else str(exc)) from None
     return obj
 
 
