@@ -159,6 +159,7 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from devices.errors import DeviceError
     from recovery.errors import RecoveryError
     from robots.description import RobotDescriptionError
     from sim.errors import SimError
@@ -166,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return run(args)
-    except (_UserError, SimError, RecoveryError, RobotDescriptionError) as exc:
+    except (_UserError, SimError, RecoveryError, DeviceError, RobotDescriptionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:

@@ -112,7 +112,7 @@ class TrialRunner:
 
     def __init__(self, scenario: Scenario, predictor: EndPredictor, gui: bool = False, echo=None,
                  events_jsonl=None, driver_factory=None):
-        from recovery.pybullet_driver import PyBulletDriver
+        from sim.pybullet_arm import PyBulletDriver
 
         self.scenario = scenario
         self.predictor = predictor

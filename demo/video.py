@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from recovery.pybullet_driver import PyBulletDriver
 from recovery.errors import RecoveryError
+from sim.pybullet_arm import PyBulletDriver
 
 DEFAULT_FPS = 10.0
 

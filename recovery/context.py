@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from devices.arm import ArmDriver, WristFrame
 from perception.tracking import ColorTracker, Detection
-from recovery.driver import ArmDriver, WristFrame
 from recovery.events import EventLog
 
 

@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from devices.arm import ArmDriver
+from devices.errors import DriverError, EnvelopeViolation
 from perception.tracking import ColorTracker
 from recovery.context import RecoveryContext, Sighting
-from recovery.driver import ArmDriver
-from recovery.errors import DriverError, EnvelopeViolation, GraspFailed, IKFailed, ObjectNotFound, TargetUnreachable
+from recovery.errors import GraspFailed, IKFailed, ObjectNotFound, TargetUnreachable
 from recovery.events import EventLog
 from recovery.grasp import GraspResult, grasp_once
 from recovery.observation import DropObservation

@@ -3,39 +3,18 @@
 Tree::
 
     RecoveryError
-    ├── DriverError            the driver could not do what it was asked (not connected, bad shape, lost contact)
-    ├── EnvelopeViolation      a command left the safety envelope; nothing was sent (`kind` says which check)
     ├── IKFailed               no joint configuration reaches the pose (`reason`)
     ├── TargetUnreachable      the predicted spot is not a place the arm may go (`reason`)
     ├── ObjectNotFound         the object is not in the wrist image after the bounded search
     └── GraspFailed            the fingers closed on nothing, or the object slipped out
+
+The arm's own errors (`DriverError`, `EnvelopeViolation`) are the device interface's: `devices.errors`.
 """
 from __future__ import annotations
 
 
 class RecoveryError(Exception):
     """Base class of every error raised by the recovery stack."""
-
-
-class DriverError(RecoveryError):
-    """The arm driver could not carry out a request (not connected, malformed command, hardware fault)."""
-
-
-class EnvelopeViolation(RecoveryError):
-    """A command lies outside the safety envelope; it was not sent.
-
-    Attributes:
-        kind: which check failed, one of `ENVELOPE_KINDS`.
-    """
-
-    def __init__(self, kind: str, message: str):
-        if kind not in ENVELOPE_KINDS:
-            raise ValueError(f"EnvelopeViolation kind {kind!r} is not valid; valid kinds are {', '.join(ENVELOPE_KINDS)}")
-        super().__init__(f"[{kind}] {message}")
-        self.kind = kind
-
-
-ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table", "base")
 
 
 class IKFailed(RecoveryError):

@@ -30,8 +30,9 @@ from typing import Callable
 
 import numpy as np
 
-from recovery.envelope import SafetyEnvelope
-from recovery.errors import EnvelopeViolation, IKFailed
+from devices.envelope import SafetyEnvelope
+from devices.errors import EnvelopeViolation
+from recovery.errors import IKFailed
 from robots.description import RobotDescription
 from robots.kinematics import (ANGLE_TOL_RAD, POSITION_TOL_M, arm_kinematics, look_down_camera_rotation, tilt_towards,
                                top_down_grasp_rotation, wrap_near, yaw_of_downward_frame)

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import DurationDiscretization, InputParameter, Result, Ruckig, Trajectory
 
-from recovery.driver import ArmDriver, ExecutionResult, JointState, JointTrajectory
-from recovery.envelope import SafetyEnvelope
-from recovery.errors import DriverError
+from devices.arm import ArmDriver, ExecutionResult, JointState, JointTrajectory
+from devices.envelope import SafetyEnvelope
+from devices.errors import DriverError
 from robots.description import RobotDescription
 
 DEFAULT_CONTROL_DT_S = 1e-3
@@ -91,7 +91,7 @@ class MotionPlanner:
             exactly, at rest).
 
         Raises:
-            EnvelopeViolation: the target or a sample leaves the envelope (kind as in `recovery.envelope`).
+            EnvelopeViolation: the target or a sample leaves the envelope (kind as in `devices.envelope`).
             DriverError: Ruckig rejected the input (its result code is named).
         """
         q0 = self._vector(start_q, "start_q")
@@ -149,7 +149,7 @@ class MotionPlanner:
     def _vector(value, name: str) -> np.ndarray:
         arr = np.asarray(value, dtype=float).reshape(-1)
         if arr.shape != (7,) or not np.all(np.isfinite(arr)):
-            from recovery.errors import EnvelopeViolation
+            from devices.errors import EnvelopeViolation
 
             kind = "shape" if arr.shape != (7,) else "nan"
             raise EnvelopeViolation(kind, f"{name}: expected 7 finite joint values, got {np.asarray(value)!r}")

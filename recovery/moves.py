@@ -14,8 +14,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from recovery.driver import ArmDriver, ExecutionResult
-from recovery.errors import DriverError, IKFailed
+from devices.arm import ArmDriver, ExecutionResult
+from devices.errors import DriverError
+from recovery.errors import IKFailed
 from recovery.events import EventLog
 from recovery.motion import MotionPlanner
 from robots.description import RobotDescription
@@ -51,7 +52,7 @@ class Kinematics:
     """
 
     def __init__(self, robot: RobotDescription, envelope=None):
-        from recovery.envelope import SafetyEnvelope
+        from devices.envelope import SafetyEnvelope
 
         self.robot = robot
         self.envelope = envelope or SafetyEnvelope(robot)

@@ -1,7 +1,7 @@
 """Arm kinematics from the robot description (Pinocchio): forward kinematics, Jacobian-based IK, look-down targets.
 
 The one kinematics module of the project: the simulated world's release pose (`sim.arm_pose`) and the recovery
-stack's IK (`recovery.ik`) and safety envelope (`recovery.envelope`) all use it. It imports neither PyBullet nor sim.
+stack's IK (`recovery.ik`) and safety envelope (`devices.envelope`) all use it. It imports neither PyBullet nor sim.
 
 Joint vectors are the 7 arm angles in `robot.arm_joint_names` order (rad). Pinocchio represents a continuous joint by
 (cos, sin) (nq = 2), so every call converts with `pin.neutral` / `pin.integrate`. Finger joints are held at

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from recovery.driver import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory
-from recovery.envelope import EnvelopeConfig, SafetyEnvelope
-from recovery.errors import DriverError, EnvelopeViolation
+from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory
+from devices.envelope import EnvelopeConfig, SafetyEnvelope
+from devices.errors import DriverError, EnvelopeViolation
 from recovery.motion import MotionPlanner
 from robots.description import load_robot_description
 from robots.kinematics import forward_kinematics

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from recovery.errors import EnvelopeViolation
+from devices.errors import EnvelopeViolation
 from recovery.motion import MotionLimits, MotionPlanner
 from robots.description import load_robot_description
 

@@ -105,7 +105,7 @@ def test_loader_checks_added_frames_strictly(tmp_path):
 def test_a_panda_drops_and_grasps_in_the_same_world_code():
     from recovery.ik import solve_grasp_pose
     from recovery.motion import MotionPlanner
-    from recovery.pybullet_driver import PyBulletDriver
+    from sim.pybullet_arm import PyBulletDriver
     from sim.scenario import load_scenario
     from sim.world import DropWorld
 

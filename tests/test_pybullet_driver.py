@@ -2,12 +2,13 @@
 import numpy as np
 import pytest
 
-from recovery.driver import DRIVERS, JointTrajectory, make_driver
-from recovery.errors import DriverError, EnvelopeViolation
+from demo.drivers import DRIVERS, make_driver
+from devices.arm import JointTrajectory
+from devices.errors import DriverError, EnvelopeViolation
 from recovery.ik import solve_grasp_pose, solve_view_pose
 from recovery.motion import MotionPlanner
-from recovery.pybullet_driver import PyBulletDriver
 from robots.kinematics import forward_kinematics
+from sim.pybullet_arm import PyBulletDriver
 from sim.scenario import load_scenario
 from sim.world import DropWorld
 

@@ -44,7 +44,7 @@ def test_a_move_starts_from_a_joint_resting_a_hair_beyond_its_limit():
     """Motors holding an IK answer clipped to a limit may read a few microradians beyond it (seen on the Panda's
     joint 2); the next move must still plan and run."""
     from recovery.moves import Mover
-    from recovery.pybullet_driver import PyBulletDriver
+    from sim.pybullet_arm import PyBulletDriver
     from sim.world import DropWorld
 
     sc = load_scenario("panda_cube_30cm")

@@ -166,7 +166,7 @@ def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_d
 
     from perception.tracking import ColorTracker
     from recovery.context import Sighting
-    from recovery.driver import WristFrame
+    from devices.arm import WristFrame
     from robots.kinematics import tilt_towards
     from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recovery.driver import ArmDriver, ExecutionResult, GripperState, JointState, WristFrame
-from recovery.envelope import SafetyEnvelope
+from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, WristFrame
+from devices.envelope import SafetyEnvelope
 from recovery.episode import recover
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from recovery.errors import EnvelopeViolation
+from devices.errors import EnvelopeViolation
 from robots.description import RobotDescription
 from robots.kinematics import arm_kinematics
 
@@ -127,7 +127,7 @@ class SafetyEnvelope:
         self._check_points(q[None], what="joint target")
 
     def check_trajectory(self, trajectory) -> None:
-        """Check every sample of a `recovery.driver.JointTrajectory`.
+        """Check every sample of a `devices.arm.JointTrajectory`.
 
         Raises:
             EnvelopeViolation: kind "shape", "nan", "position", "velocity", "acceleration", "table" or "workspace".

@@ -1,9 +1,9 @@
 """The arm driver interface: everything the recovery code may ask of an arm, simulated or real.
 
 A driver owns one arm with its gripper and wrist camera. Recovery code talks only to `ArmDriver`; the PyBullet driver
-(`recovery.pybullet_driver`) and a real Kinova driver sit behind it and are picked by name from `DRIVERS`, so a
-configuration file, not code, chooses the arm. Every trajectory goes through the driver's `SafetyEnvelope`
-(`recovery.envelope`) before anything is sent: `ArmDriver.execute` is concrete for that reason, and drivers implement
+(`sim.pybullet_arm`) and a real Kinova driver sit behind it and are picked by name from the composition root's
+registry (`demo.drivers.DRIVERS`), so a configuration file, not code, chooses the arm. Every trajectory goes through the driver's `SafetyEnvelope`
+(`devices.envelope`) before anything is sent: `ArmDriver.execute` is concrete for that reason, and drivers implement
 `_execute`. A trajectory cannot change once made (its arrays are read-only views of immutable bytes), so
 `JointTrajectory.check` remembers the envelopes it passed and a trajectory the planner has checked against the
 driver's envelope is not checked by the same envelope a second time.
@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from recovery.errors import DriverError
+from devices.errors import DriverError
 from robots.description import RobotDescription
 
 if TYPE_CHECKING:  # imported lazily: the envelope needs Pinocchio, the camera type lives in sim
-    from recovery.envelope import SafetyEnvelope
+    from devices.envelope import SafetyEnvelope
     from rig.cameras import PinholeCamera
 
 
@@ -236,28 +236,4 @@ class ArmDriver(abc.ABC):
         """A wrist-camera image taken now, with the camera pose at capture."""
 
 
-def _pybullet_driver_factory(*args, **kwargs) -> ArmDriver:
-    from recovery.pybullet_driver import PyBulletDriver  # imported on use: only that driver needs PyBullet
-
-    return PyBulletDriver(*args, **kwargs)
-
-
-DRIVERS: dict[str, Callable[..., ArmDriver]] = {"pybullet": _pybullet_driver_factory}
-"""Driver constructors by name; a real Kinova driver is added here and picked by configuration."""
-
-
-def make_driver(name: str, *args, **kwargs) -> ArmDriver:
-    """Build the driver registered under `name` (see `DRIVERS`) with the given arguments.
-
-    Raises:
-        DriverError: `name` is not registered (the message lists the registered names).
-    """
-    try:
-        factory = DRIVERS[name]
-    except KeyError:
-        raise DriverError(f"driver {name!r} is not registered; valid drivers are {', '.join(sorted(DRIVERS))}") from None
-    return factory(*args, **kwargs)
-
-
-__all__ = ["JointState", "JointTrajectory", "ExecutionResult", "WristFrame", "GripperState", "ArmDriver", "DRIVERS",
-           "make_driver"]
+__all__ = ["JointState", "JointTrajectory", "ExecutionResult", "WristFrame", "GripperState", "ArmDriver"]

@@ -1,6 +1,6 @@
 """The PyBullet arm driver: `ArmDriver` over the simulated world (`sim.world.DropWorld`).
 
-The only module of recovery/ that touches the simulation. Trajectories run by stepping physics at the world's fixed
+The simulated rig's implementation of the device interface (`devices.arm`). Trajectories run by stepping physics at the world's fixed
 step with the arm motors' targets (position and feed-forward velocity) interpolated from the trajectory's samples at
 each step's end time; the motors keep the URDF's effort and velocity limits (`sim.arm.SimulatedArm`), so the arm is
 never teleported. The gripper closes by its finger motors with a force cap and holds by contact and friction. The
@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from recovery.driver import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, WristFrame
-from recovery.envelope import SafetyEnvelope
-from recovery.errors import DriverError
+from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, WristFrame
+from devices.envelope import SafetyEnvelope
+from devices.errors import DriverError
 
 FINGER_STALL_SPEED_M_S = 2e-3
 """Finger joint speed (m/s) below which a finger counts as stopped."""

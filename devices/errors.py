@@ -1,0 +1,34 @@
+"""Typed errors of the device interfaces. Every message names the bad value and the valid range or choices.
+
+Tree::
+
+    DeviceError
+    ├── DriverError            the driver could not do what it was asked (not connected, bad shape, lost contact)
+    └── EnvelopeViolation      a command left the safety envelope; nothing was sent (`kind` says which check)
+"""
+from __future__ import annotations
+
+
+class DeviceError(Exception):
+    """Base class of every error raised by a device interface or driver."""
+
+
+class DriverError(DeviceError):
+    """The arm driver could not carry out a request (not connected, malformed command, hardware fault)."""
+
+
+class EnvelopeViolation(DeviceError):
+    """A command lies outside the safety envelope; it was not sent.
+
+    Attributes:
+        kind: which check failed, one of `ENVELOPE_KINDS`.
+    """
+
+    def __init__(self, kind: str, message: str):
+        if kind not in ENVELOPE_KINDS:
+            raise ValueError(f"EnvelopeViolation kind {kind!r} is not valid; valid kinds are {', '.join(ENVELOPE_KINDS)}")
+        super().__init__(f"[{kind}] {message}")
+        self.kind = kind
+
+
+ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table", "base")
