@@ -4,7 +4,7 @@
     python bench/dataset_throughput.py --count 10 --scenario prism_30cm --workers 1 2
 
 Each run generates `--count` accepted drops from base seed `--seed` into a fresh temporary folder (deleted afterwards
-unless --keep) with `perception.dataset_generate.generate`, so the wall time includes the one-off camera calibration
+unless --keep) with `datagen.generate.generate`, so the wall time includes the one-off camera calibration
 and starting the worker processes. Reported per run: wall time, accepted drops, seeds simulated, accepted drops per
 second, seeds per second, the mean wall time of one seed inside its worker (s/seed: simulation, tracking, writing; it
 grows when the workers compete for cores), and the mean size of a drop file (KB/drop file) and of the whole folder per
@@ -12,7 +12,6 @@ accepted drop (KB/drop all: manifest and rejection records included).
 """
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 import tempfile
@@ -21,8 +20,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from perception.dataset_format import DROPS_DIR  # noqa: E402
-from perception.dataset_generate import generate  # noqa: E402
+from datagen.generate import generate  # noqa: E402
+from perception.data.format import DROPS_DIR  # noqa: E402
 
 
 def _folder_bytes(path: Path) -> int:
@@ -50,13 +49,22 @@ def run_once(scenario: str, count: int, seed: int, workers: int, keep: bool) -> 
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--scenario", default="cube_30cm", help="scenario YAML path or bundled name (default cube_30cm)")
-    p.add_argument("--count", type=int, default=20, help="accepted drops per run (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    p.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to time (default 1 2)")
+    from rig.cli import Parser, description_of, fail, non_negative_int, positive_int
+
+    p = Parser(prog="python bench/dataset_throughput.py", description=description_of(__doc__))
+    p.add_argument("--scenario", default="cube_30cm", help="scenario YAML path or bundled name")
+    p.add_argument("--count", type=positive_int, default=20, help="accepted drops per run")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed")
+    p.add_argument("--workers", type=positive_int, nargs="+", default=[1, 2], help="worker counts to time")
     p.add_argument("--keep", action="store_true", help="keep the generated folders")
     args = p.parse_args(argv)
+    from sim.errors import SimError
+    from sim.scenario import load_scenario
+
+    try:
+        load_scenario(args.scenario)
+    except SimError as exc:
+        return fail(exc)
     rows = []
     for w in args.workers:
         print(f"generating {args.count} accepted drops of {args.scenario} with {w} worker(s) ...", flush=True)

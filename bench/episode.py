@@ -1,6 +1,6 @@
 """Wall time per full closed-loop episode (drop + recovery) and its ratio to the simulated time actually stepped.
 
-    python bench/episode.py [--scenario cube_30cm] [--episodes 10] [--seed 0] [--predictor search-only]
+    python bench/episode.py [--scenario cube_30cm] [--episodes 10] [--seed 1000000] [--predictor search-only]
 
 Each episode is one `demo.trial.TrialRunner.run(seed)`: the seeded drop with both cameras at 30 fps and the audio
 synthesis, the wait until the 3 s clip is complete, the prediction, and the recovery (search, servo, grasp, or ask for
@@ -15,24 +15,32 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
-from demo.trial import TrialRunner  # noqa: E402
-from recovery.prediction import load_predictor  # noqa: E402
-from sim.scenario import load_scenario  # noqa: E402
+from rig.cli import Parser, description_of, fail, non_negative_int, positive_int  # noqa: E402
+from rig.seeds import block  # noqa: E402
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="cube_30cm")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
-    parser.add_argument("--predictor", default="search-only", help="search-only (default), or a model / checkpoint")
-    args = parser.parse_args()
-    sc = load_scenario(args.scenario)
-    predictor = load_predictor(args.predictor)
+def main(argv=None) -> int:
+    parser = Parser(prog="python bench/episode.py", description=description_of(__doc__))
+    parser.add_argument("--scenario", default="cube_30cm", help="scenario YAML path or bundled name")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="episodes timed")
+    parser.add_argument("--seed", type=non_negative_int, default=block("demo").start, help="first seed")
+    parser.add_argument("--predictor", default="search-only", help="search-only, or a model name / checkpoint")
+    args = parser.parse_args(argv)
+    from demo.trial import TrialRunner
+    from recovery.errors import RecoveryError
+    from recovery.prediction import load_predictor
+    from sim.errors import SimError
+    from sim.scenario import load_scenario
+
+    try:
+        sc = load_scenario(args.scenario)
+        predictor = load_predictor(args.predictor)
+    except (SimError, RecoveryError) as exc:
+        return fail(exc)
     print(f"scenario {sc.name}, wrist {sc.wrist_camera.width}x{sc.wrist_camera.height}, predictor {predictor.name}, "
           f"{args.episodes} episodes from seed {args.seed}, one process")
     rows = []
@@ -50,7 +58,8 @@ def main() -> None:
     med = [statistics.median(col) for col in zip(*rows)]
     print(f"median {med[0]:7.2f} {med[1]:9.2f} {med[2]:6.2f} {med[3]:7.2f}  (ratio = simulated seconds stepped per "
           f"wall second; target >= 5)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

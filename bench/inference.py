@@ -5,15 +5,15 @@
 
 For B1 and every checkpoint in the folder: the median and 90th percentile wall time of `model.predict(observation,
 calibration)` over `--drops` drops (each drop's audio features are computed inside the call, as on the robot; the
-drop files are read before timing). `predict` runs on one thread by itself (`perception.threads`), so the machine's
-default thread settings are left as they are: the figures are what a caller gets. Target for the default multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
+drop files are read before timing). `predict` runs on one thread by itself (`perception.models.threads`), so the
+machine's default thread settings are left as they are: the figures are what a caller gets. Target for the default
+multimodal model: at most 20 ms per drop. Run it on an otherwise idle machine.
 `--scipy-filter` runs the 1 kHz high-pass with scipy's `sosfilt` instead of the compiled loop that gives the same
-samples (`perception.highpass.sosfilt`), to measure what that loop saves; `--no-thread-limit` lets `predict` use
+samples (`perception.audio.highpass.sosfilt`), to measure what that loop saves; `--no-thread-limit` lets `predict` use
 the libraries' default threads, to measure what the one-thread limit saves.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -21,16 +21,29 @@ from pathlib import Path
 import numpy as np
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=Path("data/S"))
-    p.add_argument("--split", default="test")
-    p.add_argument("--drops", type=int, default=40)
-    p.add_argument("--checkpoints", type=Path, default=None, help="default: the shipped checkpoints")
+SPLITS = ("train", "val", "test", "all")
+
+
+def main(argv=None) -> int:
+    from rig.cli import CliError, Parser, check_existing_dir, choice_of, description_of, fail, positive_int
+
+    p = Parser(prog="python bench/inference.py", description=description_of(__doc__))
+    p.add_argument("--data", type=Path, default=Path("data/S"), help="dataset folder")
+    p.add_argument("--split", type=choice_of(SPLITS, "split"), default="test", help="the drops timed")
+    p.add_argument("--drops", type=positive_int, default=40, help="drops timed per model")
+    p.add_argument("--checkpoints", type=Path, default=None, help="checkpoint folder (default: the shipped ones)")
     p.add_argument("--scipy-filter", action="store_true", help="the high-pass by scipy's sosfilt (for comparison)")
     p.add_argument("--no-thread-limit", action="store_true",
                    help="predict with the libraries' default threads (for comparison)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
+    try:
+        if args.checkpoints is not None:
+            check_existing_dir(args.checkpoints, "--checkpoints")
+            if not any(args.checkpoints.glob("*.pt")):
+                raise CliError(f"--checkpoints {args.checkpoints}: holds no .pt checkpoint")
+        check_existing_dir(args.data, "--data")
+    except CliError as exc:
+        return fail(f"{exc} (datasets: docs/datasets.md)" if "--data" in str(exc) else exc)
     if args.no_thread_limit:
         import contextlib
 
@@ -40,25 +53,29 @@ def main() -> int:
     if args.scipy_filter:
         from scipy import signal
 
-        import perception.gcc_features
-        import perception.highpass
+        import perception.audio.gcc
+        import perception.audio.highpass
 
         def scipy_sosfilt(sos, x, zi=None):
             return signal.sosfilt(sos, x, axis=-1) if zi is None else signal.sosfilt(sos, x, axis=-1, zi=zi)
 
-        perception.highpass.sosfilt = perception.gcc_features.sosfilt = scipy_sosfilt
-    from perception.checkpoint import checkpoints_dir, load_checkpoint
+        perception.audio.highpass.sosfilt = perception.audio.gcc.sosfilt = scipy_sosfilt
+    from perception.learning.checkpoint import checkpoints_dir, load_checkpoint
     from perception.models import load_all
-    from perception.observation import ObservationDataset
+    from perception.data.observation import ObservationDataset
+
+    from perception.errors import PerceptionError
 
     folder = args.checkpoints or checkpoints_dir()
-    if not args.data.is_dir():
-        print(f"error: --data {args.data}: no such dataset folder (generate it: docs/datasets.md)", file=sys.stderr)
-        return 2
-    ds = ObservationDataset(args.data, args.split)
+    try:
+        ds = ObservationDataset(args.data, None if args.split == "all" else args.split)
+        models = [load_all()["b1"]()] + [load_checkpoint(f) for f in sorted(folder.glob("*.pt"))]
+    except PerceptionError as exc:
+        return fail(exc)
+    if len(ds) == 0:
+        return fail(f"--data {args.data}: the {args.split} split holds no drops")
     n = min(args.drops, len(ds))
     obs = [ds.observation(i) for i in range(n)]
-    models = [load_all()["b1"]()] + [load_checkpoint(f) for f in sorted(folder.glob("*.pt"))]
     threads = "default threads" if args.no_thread_limit else "one thread (inside predict)"
     print(f"{n} drops of {args.data} ({args.split}), {threads}, features included, high-pass by "
           f"{'scipy' if args.scipy_filter else 'the compiled loop'}")

@@ -16,20 +16,25 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 
+from rig.cli import Parser, description_of, fail, positive_int  # noqa: E402
 from sim.drop import simulate_drop  # noqa: E402
+from sim.errors import SimError  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="cube_30cm")
-    parser.add_argument("--drops", type=int, default=10, help="drops per resolution (default 10)")
-    args = parser.parse_args()
-    base = load_scenario(args.scenario)
+def main(argv=None) -> int:
+    parser = Parser(prog="python bench/sim_throughput.py", description=description_of(__doc__))
+    parser.add_argument("--scenario", default="cube_30cm", help="scenario YAML path or bundled name")
+    parser.add_argument("--drops", type=positive_int, default=10, help="drops per resolution")
+    args = parser.parse_args(argv)
+    try:
+        base = load_scenario(args.scenario)
+    except SimError as exc:
+        return fail(exc)
     print(f"scenario {base.name}, {args.drops} drops per resolution, seeds 0..{args.drops - 1}, one process")
     print(f"{'render':>9} {'total s':>8} {'setup':>6} {'physics':>8} {'render':>7} {'audio':>6} {'RTF':>6}")
     for w, h in ((320, 240), (640, 480)):
@@ -45,7 +50,8 @@ def main() -> None:
         rtf = sc.physics.duration_s / med["total"]
         print(f"{w}x{h:<5} {med['total']:8.3f} {med['setup']:6.3f} {med['physics']:8.3f} {med['render']:7.3f} "
               f"{med['audio']:6.3f} {rtf:6.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

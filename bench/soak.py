@@ -3,8 +3,9 @@
     python bench/soak.py [--scenario cube_30cm] [--trials 500] [--fresh-every 100] [--warmup 10]
                          [--predictor search-only]
 
-Runs `--trials` seeded trials (seeds 0, 1, ...) in one process, building a new `TrialRunner` (world, driver, renderer
-clients) every `--fresh-every` trials and closing the old one, so both reuse and teardown are exercised. Prints the
+Runs `--trials` seeded trials (from the registry's demo block, `rig.seeds`) in one process, building a new
+`TrialRunner` (world, driver, renderer clients) every `--fresh-every` trials and closing the old one, so both reuse
+and teardown are exercised. Prints the
 resident set size (VmRSS) after the first trial, after `--warmup` trials (the working set is then in place: one
 drop's frames, the IK, renderer and allocator caches) and at the end, and the growth from the warm-up to the end
 (target: at most 50 MB); and the PyBullet clients connected before any runner, while one runs and after the last is
@@ -17,16 +18,13 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse  # noqa: E402
 import gc  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
 
-from demo.trial import TrialRunner  # noqa: E402
-from recovery.prediction import load_predictor  # noqa: E402
-from sim.bullet import pb  # noqa: E402
-from sim.scenario import load_scenario  # noqa: E402
+from rig.cli import Parser, description_of, fail, positive_int  # noqa: E402
+from rig.seeds import block  # noqa: E402
 
 RSS_GROWTH_LIMIT_MB = 50.0
 MAX_CLIENT_ID = 64
@@ -43,19 +41,34 @@ def rss_mb() -> float:
 
 def connected_clients() -> int:
     """PyBullet physics clients connected in this process (ids 0 .. MAX_CLIENT_ID - 1)."""
+    from sim.bullet import pb
+
     return sum(1 for cid in range(MAX_CLIENT_ID) if pb.getConnectionInfo(physicsClientId=cid)["isConnected"])
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="cube_30cm")
-    parser.add_argument("--trials", type=int, default=500)
-    parser.add_argument("--fresh-every", type=int, default=100, help="trials per runner (default 100)")
-    parser.add_argument("--warmup", type=int, default=10, help="trials before the baseline RSS (default 10)")
-    parser.add_argument("--predictor", default="search-only")
-    args = parser.parse_args()
-    sc = load_scenario(args.scenario)
-    predictor = load_predictor(args.predictor)
+def main(argv=None) -> int:
+    parser = Parser(prog="python bench/soak.py", description=description_of(__doc__))
+    parser.add_argument("--scenario", default="cube_30cm", help="scenario YAML path or bundled name")
+    parser.add_argument("--trials", type=positive_int, default=500, help="trials in all")
+    parser.add_argument("--fresh-every", type=positive_int, default=100, help="trials per runner")
+    parser.add_argument("--warmup", type=positive_int, default=10, help="trials before the baseline RSS")
+    parser.add_argument("--predictor", default="search-only", help="search-only, or a model name / checkpoint")
+    args = parser.parse_args(argv)
+    if args.warmup >= args.trials:
+        return fail(f"--warmup ({args.warmup}) must be below --trials ({args.trials}): the growth is measured after "
+                    "the warm-up")
+    from demo.trial import TrialRunner
+    from recovery.errors import RecoveryError
+    from recovery.prediction import load_predictor
+    from sim.errors import SimError
+    from sim.scenario import load_scenario
+
+    try:
+        sc = load_scenario(args.scenario)
+        predictor = load_predictor(args.predictor)
+    except (SimError, RecoveryError) as exc:
+        return fail(exc)
+    first_seed = block("demo").start
     clients_before = connected_clients()
     print(f"soak: {args.trials} trials of {sc.name}, predictor {predictor.name}, a new runner every "
           f"{args.fresh_every} trials; PyBullet clients before: {clients_before}", flush=True)
@@ -65,25 +78,25 @@ def main() -> int:
     peak = 0.0
     clients_during = 0
     t0 = time.perf_counter()
-    seed = 0
-    while seed < args.trials:
+    done = 0
+    while done < args.trials:
         with TrialRunner(sc, predictor) as runner:
             clients_during = max(clients_during, connected_clients())
-            for _ in range(min(args.fresh_every, args.trials - seed)):
-                r = runner.run(seed)
+            for _ in range(min(args.fresh_every, args.trials - done)):
+                r = runner.run(first_seed + done)
                 outcomes[r.outcome] += 1
                 contacts += r.table_contact_steps
                 violations += r.envelope_violations
-                seed += 1
+                done += 1
                 if rss_first is None:
                     gc.collect()
                     rss_first = rss_mb()
-                if seed == min(args.warmup, args.trials):
+                if done == args.warmup:
                     gc.collect()
                     rss_start = rss_mb()
                 peak = max(peak, rss_mb())
-                if seed % 25 == 0:
-                    print(f"  {seed:>4} trials  rss {rss_mb():7.1f} MB  {time.perf_counter() - t0:7.1f} s  "
+                if done % 25 == 0:
+                    print(f"  {done:>4} trials  rss {rss_mb():7.1f} MB  {time.perf_counter() - t0:7.1f} s  "
                           f"{dict(outcomes)}", flush=True)
     gc.collect()
     rss_end = rss_mb()

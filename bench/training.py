@@ -9,7 +9,6 @@ and `default` configurations measured in the same run, with their ratio.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
@@ -17,11 +16,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 
 def _step_seconds(model, data, steps: int) -> float:
-    from perception.training import Recipe, fit
+    from perception.learning.training import Recipe, fit
 
     times = []
     recipe = Recipe(epochs=1, batch_size=len(data), lr=1e-4)
@@ -33,19 +31,24 @@ def _step_seconds(model, data, steps: int) -> float:
     return float(np.median(times))
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", type=Path, default=Path("data/S"))
-    p.add_argument("--steps", type=int, default=3)
-    p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
-    args = p.parse_args()
-    if not args.data.is_dir():
-        print(f"error: --data {args.data}: no such dataset folder (generate it: docs/datasets.md)", file=sys.stderr)
-        return 2
+def main(argv=None) -> int:
+    from rig.cli import CliError, Parser, check_existing_dir, description_of, fail, positive_int
+
+    p = Parser(prog="python bench/training.py", description=description_of(__doc__))
+    p.add_argument("--data", type=Path, default=Path("data/S"), help="dataset folder (its train split is used)")
+    p.add_argument("--steps", type=positive_int, default=3, help="timed steps per configuration")
+    p.add_argument("--threads", type=positive_int, default=os.cpu_count() or 1, help="torch threads")
+    args = p.parse_args(argv)
+    try:
+        check_existing_dir(args.data, "--data")
+    except CliError as exc:
+        return fail(f"{exc} (datasets: docs/datasets.md)")
+    import torch
+
     torch.set_num_threads(args.threads)
     from perception.models.networks import MultimodalModel
-    from perception.observation import ObservationDataset
-    from perception.training import Recipe, TrainData, fit, reference_point
+    from perception.data.observation import ObservationDataset
+    from perception.learning.training import Recipe, TrainData, fit, reference_point
 
     ds = ObservationDataset(args.data, "train")
     ref = reference_point(ds.observed_px(), ds.calibration)

@@ -32,7 +32,8 @@ def make_driver(name: str, *args, **kwargs) -> ArmDriver:
     try:
         factory = DRIVERS[name]
     except KeyError:
-        raise DriverError(f"driver {name!r} is not registered; valid drivers are {', '.join(sorted(DRIVERS))}") from None
+        raise DriverError(f"driver {name!r} is not registered; valid drivers are "
+                          f"{', '.join(sorted(DRIVERS))}") from None
     return factory(*args, **kwargs)
 
 

@@ -13,7 +13,8 @@ def plot_topdown(path, scenario, results, title: str = "") -> Path:
 
     Per trial: the object's true path during the drop (solid, coloured by outcome), the predicted trajectory mapped
     to the table (dashed) when the predictor gives one, the predicted end (x) and the true end (o), joined by a thin
-    line (the end error). Also the table outline, the base keep-out circle and the release point.
+    line (the end error). Also the table outline, the base keep-out circle and the release point. The view is
+    zoomed to the paths, the ends and the release point (`view_limits`), not to the whole table.
     """
     import matplotlib
 
@@ -44,17 +45,36 @@ def plot_topdown(path, scenario, results, title: str = "") -> Path:
         ax.plot([], [], "-o", color=colour, mfc="none", label=f"true path / end: {name}")
     ax.plot([], [], "x--", color="tab:blue", label="predicted path / end")
     ax.set_aspect("equal")
-    ax.set_xlim(min(cx - hx, -0.1) - 0.05, cx + hx + 0.05)
-    ax.set_ylim(cy - hy - 0.05, cy + hy + 0.05)
+    (x0, x1), (y0, y1) = view_limits(results, (rx, ry))
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_xlabel("world x (m)")
     ax.set_ylabel("world y (m)")
     ax.set_title(title or f"{scenario.name}: {len(results)} trials")
     ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    from rig.files import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return path
 
 
-__all__ = ["plot_topdown", "OUTCOME_COLOURS"]
+def view_limits(results, release_xy, margin_m: float = 0.05, min_span_m: float = 0.25):
+    """((x0, x1), (y0, y1)) world limits (m) around every trial's paths and ends and the release point, with
+    `margin_m` on each side and at least `min_span_m` across."""
+    pts = [np.asarray(release_xy, dtype=float).reshape(1, 2)]
+    for r in results:
+        for a in (r.true_path_xy_m, r.predicted_path_xy_m, r.predicted_end_xy_m, r.true_end_xy_m):
+            if a is not None:
+                pts.append(np.asarray(a, dtype=float).reshape(-1, 2))
+    p = np.concatenate(pts)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    lo, hi = p.min(axis=0) - margin_m, p.max(axis=0) + margin_m
+    grow = np.maximum(min_span_m - (hi - lo), 0.0) / 2.0
+    lo, hi = lo - grow, hi + grow
+    return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+
+
+__all__ = ["plot_topdown", "view_limits", "OUTCOME_COLOURS"]

@@ -1,25 +1,28 @@
 """The demo's figures: one progress line per trial, the summary table and the JSON report.
 
-Report layout (the issue's, exactly)::
+Report layout::
 
-    {"scenario": str, "predictor": str, "success_rate": f, "task_success_rate": f, "ask_for_help_rate": f,
+    {"scenario": str, "predictor": str, "complete": bool, "trials_planned": int,
+     "success_rate": f, "task_success_rate": f, "ask_for_help_rate": f,
      "trials": [{"seed": int, "outcome": "grasped" | "asked_for_help" | "missed", "reason": str,
                  "end_error_cm": f, "predicted_end_xy_m": [x, y], "true_end_xy_m": [x, y],
                  "visible_at_predicted": bool, "looks": int, "wall_s": f, "sim_s": f}]}
 
 `success_rate` counts grasped trials, `task_success_rate` trials whose object was in the wrist image at the first
-look, `ask_for_help_rate` trials that asked for help; each over all trials.
+look, `ask_for_help_rate` trials that asked for help; each over the trials finished. The demo rewrites the report
+after every trial: `complete` is false until all `trials_planned` have run (an interrupted run keeps its finished
+trials and stays incomplete).
 """
 from __future__ import annotations
 
 import json
-import os
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-REPORT_KEYS = ("scenario", "predictor", "success_rate", "task_success_rate", "ask_for_help_rate", "trials")
+REPORT_KEYS = ("scenario", "predictor", "complete", "trials_planned", "success_rate", "task_success_rate",
+               "ask_for_help_rate", "trials")
 TRIAL_KEYS = ("seed", "outcome", "reason", "end_error_cm", "predicted_end_xy_m", "true_end_xy_m",
               "visible_at_predicted", "looks", "wall_s", "sim_s")
 
@@ -28,11 +31,15 @@ def _rate(results, predicate) -> float:
     return float(sum(1 for r in results if predicate(r)) / len(results)) if results else 0.0
 
 
-def build_report(scenario_name: str, predictor_name: str, results) -> dict:
-    """The JSON report (see the module docstring) of a list of `demo.trial.TrialResult`."""
+def build_report(scenario_name: str, predictor_name: str, results, trials_planned: int | None = None,
+                 complete: bool = True) -> dict:
+    """The JSON report (see the module docstring) of a list of `demo.trial.TrialResult` (`trials_planned`: the
+    run's trial count, default the results'; `complete`: whether all of them ran)."""
     return {
         "scenario": str(scenario_name),
         "predictor": str(predictor_name),
+        "complete": bool(complete),
+        "trials_planned": int(len(results) if trials_planned is None else trials_planned),
         "success_rate": _rate(results, lambda r: r.outcome == "grasped"),
         "task_success_rate": _rate(results, lambda r: r.visible_at_predicted),
         "ask_for_help_rate": _rate(results, lambda r: r.outcome == "asked_for_help"),
@@ -41,13 +48,12 @@ def build_report(scenario_name: str, predictor_name: str, results) -> dict:
 
 
 def write_report(path, report: dict) -> Path:
-    """Write the report as indented JSON, atomically (temporary file, then rename); returns the path."""
+    """Write the report as indented JSON, atomically (`rig.files.atomic_output`); returns the path."""
+    from rig.files import atomic_output
+
     path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        tmp.write_text(json.dumps(report, indent=2) + "\n")
     return path
 
 
@@ -64,7 +70,9 @@ def progress_line(index: int, total: int, result) -> str:
 def summary_table(report: dict, results) -> str:
     """A readable summary of a run: rates, outcomes and reasons, errors and times."""
     n = len(results)
-    lines = [f"scenario {report['scenario']}  predictor {report['predictor']}  trials {n}"]
+    planned = report.get("trials_planned", n)
+    of = "" if report.get("complete", True) else f" of {planned} (interrupted)"
+    lines = [f"scenario {report['scenario']}  predictor {report['predictor']}  trials {n}{of}"]
     if n == 0:
         return lines[0]
     err = np.array([r.end_error_cm for r in results])
@@ -74,8 +82,8 @@ def summary_table(report: dict, results) -> str:
     outcomes = Counter(r.outcome for r in results)
     reasons = Counter(r.reason for r in results if r.reason)
     rows = [
-        ("grasped (success_rate)", f"{100 * report['success_rate']:.1f} %"),
-        ("in view at first look (task_success_rate)", f"{100 * report['task_success_rate']:.1f} %"),
+        ("grasped", f"{100 * report['success_rate']:.1f} %"),
+        ("in view at first look", f"{100 * report['task_success_rate']:.1f} %"),
         ("asked for help", f"{100 * report['ask_for_help_rate']:.1f} %"),
         ("missed (silent)", f"{outcomes.get('missed', 0)}"),
         ("ask-for-help reasons", ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "-"),

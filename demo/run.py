@@ -4,177 +4,226 @@
     python -m demo.run cube_30cm --trials 100 --seed 1000100 --report out/report.json --video out/run.mp4
     python -m demo.run cube_30cm --predictor search-only              # the release point instead of a prediction
 
-Prints every step of every episode as one line (unless --quiet), a progress line per trial (outcome, reason, end
-error, times) and a summary table; writes the JSON report (--report, layout in `demo.report`), the top-down plot
-(--plot, by default next to the report), the MP4 of both cameras (--video) and the events as JSON lines (--events).
-Trial k uses seed S + k (--seed S; by default the first seed of the registry's `demo` block, `rig.seeds`, which no
-dataset uses). With --rerun PATH.rrd (needs the optional extra: pip install 'dropfind[rerun]')
-the episodes are also logged for the Rerun viewer.
+Shows a progress bar (on a terminal), one line per trial (outcome, reason, end error, times) and a summary; with
+--verbose also every step of every episode. Writes, under `out/demo/<scenario>-<time>/` unless told otherwise
+(--out), the JSON report (`report.json`, layout in `demo.report`), the top-down plot (`topdown.png`) and the MP4 of
+the first trial's wrist and ceiling cameras (`first_trial.mp4`); --report, --plot and --video put one elsewhere
+(--video records every trial), --events adds every event as JSON lines. The report is rewritten after each trial:
+Ctrl-C keeps every finished trial, marks the report incomplete and prints the summary so far (exit status 130).
 
-A user error (unknown scenario or key, bad value, missing checkpoint, bad --trials) prints one line on stderr and
-exits with status 2.
+Trial k uses seed S + k (--seed S; by default the first seed of the registry's `demo` block, `rig.seeds`, which no
+dataset uses). With --rerun PATH.rrd (needs the optional extra: pip install 'dropfind[rerun]') the episodes are
+also logged for the Rerun viewer.
+
+A user error (unknown scenario or key, bad value, missing checkpoint, an output path that cannot be written, --gui
+without a display) prints one line on stderr and exits with status 2, before any trial runs.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
+from rig.cli import IMAGE_SUFFIXES, CliError, Parser, check_output_dir, check_output_file, fail, non_negative_int, \
+    os_error_text, positive_int
 from rig.seeds import block
 
+PROG = "python -m demo.run"
 DEFAULT_TRIALS = 20
-"""Default trial count: about two minutes on this 2-core machine while it also generates data (about 6 s per
-trial)."""
+"""Default trial count: about two minutes on this 2-core machine (about 4-6 s per trial)."""
 DEFAULT_SEED = block("demo").start
 """First seed of the default trials: the registry's demo block, so the demo never replays a training drop."""
+DEFAULT_OUT_ROOT = Path("out") / "demo"
 
 
-class _UserError(Exception):
-    """A bad argument: reported as one line on stderr, exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, not argparse's usage block
-        raise _UserError(message)
-
-
-def _integer_at_least(least: int, what: str):
-    """An argparse type: an integer >= `least`, else an error naming `what` was expected."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {what}, got {text!r}") from None
-        if value < least:
-            raise argparse.ArgumentTypeError(f"expected a {what}, got {value}")
-        return value
-
-    return parse
-
-
-_positive_int = _integer_at_least(1, "positive integer")
-_seed = _integer_at_least(0, "non-negative integer")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m demo.run", description="Drop and recover: seeded closed-loop trials of a scenario.")
+def build_parser() -> Parser:
+    p = Parser(prog=PROG, description="Drop and recover: seeded closed-loop trials of a scenario.")
     p.add_argument("scenario", help="scenario YAML path or bundled name (cube_30cm, unreachable, off_table, ...)")
-    p.add_argument("--trials", type=_positive_int, default=DEFAULT_TRIALS,
-                   help=f"number of trials (default {DEFAULT_TRIALS})")
-    p.add_argument("--seed", type=_seed, default=DEFAULT_SEED,
+    p.add_argument("--trials", type=positive_int, default=DEFAULT_TRIALS, help="number of trials")
+    p.add_argument("--seed", type=non_negative_int, default=DEFAULT_SEED,
                    help=f"seed of the first trial; trial k uses seed + k (default {DEFAULT_SEED}, the registry's demo "
                         "block: no dataset's drop)")
-    p.add_argument("--report", type=Path, help="write the JSON report here")
-    p.add_argument("--plot", type=Path, help="write the top-down plot here (default: next to --report)")
-    p.add_argument("--video", type=Path, help="write an MP4 of the wrist and ceiling cameras here")
-    p.add_argument("--events", type=Path, help="write every event as a JSON line here")
+    p.add_argument("--out", type=Path, help="folder for the run's files (default: out/demo/<scenario>-<time>)")
+    p.add_argument("--report", type=Path, help="write the JSON report here (default: <out>/report.json)")
+    p.add_argument("--plot", type=Path, help="write the top-down plot here (default: next to --report, else "
+                                             "<out>/topdown.png)")
+    p.add_argument("--video", type=Path, help="write an MP4 of every trial's cameras here (default: the first trial "
+                                              "only, <out>/first_trial.mp4)")
+    p.add_argument("--no-video", action="store_true", help="write no video")
+    p.add_argument("--events", type=Path, help="write every event as a JSON line here (default: none)")
     p.add_argument("--predictor", default=None,
                    help="search-only, a model name, or a checkpoint path (default: the shipped multimodal model)")
-    p.add_argument("--rerun", type=Path, metavar="PATH.rrd", help="also log the episodes for the Rerun viewer")
+    p.add_argument("--rerun", type=Path, metavar="PATH.rrd", help="also log the episodes for the Rerun viewer "
+                                                                  "(default: none)")
     p.add_argument("--gui", action="store_true", help="show PyBullet's GUI (needs a display)")
-    p.add_argument("--quiet", action="store_true", help="no per-step event lines (progress and summary only)")
+    p.add_argument("--verbose", action="store_true", help="also print every step of every episode")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (the trial lines and the summary only)")
     return p
+
+
+class RunPaths:
+    """Where a run writes, every path checked before the first trial.
+
+    Attributes:
+        folder: the run's folder (None when every output was given explicitly). report, plot, video, events,
+        rerun: the files (None: not written). first_trial_only: the video holds the first trial only.
+    """
+
+    def __init__(self, args, scenario_name: str):
+        self.folder = None
+        if args.out is not None:
+            self.folder = check_output_dir(args.out, "--out")
+        elif args.report is None:
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            self.folder = check_output_dir(DEFAULT_OUT_ROOT / f"{scenario_name}-{stamp}", "--out")
+        folder = self.folder
+        self.report = args.report or (folder / "report.json" if folder is not None else None)
+        if args.plot is not None:
+            self.plot = args.plot
+        elif args.report is not None:
+            self.plot = args.report.with_name(args.report.stem + "_topdown.png")
+        else:
+            self.plot = folder / "topdown.png"
+        self.first_trial_only = args.video is None
+        self.video = None if args.no_video else (args.video or (folder / "first_trial.mp4" if folder else None))
+        self.events, self.rerun = args.events, args.rerun
+        for option, path, suffixes in (("--report", self.report, (".json",)), ("--plot", self.plot, IMAGE_SUFFIXES),
+                                       ("--video", self.video, (".mp4",)), ("--events", self.events, None),
+                                       ("--rerun", self.rerun, (".rrd",))):
+            if path is not None:
+                check_output_file(path, option, suffixes)
+
+
+def _display_or_fail(args) -> None:
+    if args.gui:
+        from sim.bullet import display_problem
+
+        problem = display_problem()
+        if problem:
+            raise CliError(f"--gui: {problem}")
 
 
 def _require_rerun():
     try:
         import rerun  # noqa: F401
     except ImportError:
-        raise _UserError("--rerun needs the optional rerun-sdk package, which is not installed; install it with "
-                         "pip install 'dropfind[rerun]' (or pip install rerun-sdk)") from None
+        raise CliError("--rerun needs the optional rerun-sdk package, which is not installed; install it with "
+                       "pip install 'dropfind[rerun]' (or pip install rerun-sdk)") from None
 
 
 def run(args) -> int:
+    from tqdm import tqdm
+
     from demo.plot import plot_topdown
     from demo.report import build_report, progress_line, summary_table, write_report
     from demo.trial import TrialRunner
     from recovery.prediction import load_predictor
     from sim.scenario import load_scenario
 
+    _display_or_fail(args)
     if args.rerun is not None:
         _require_rerun()
     scenario = load_scenario(args.scenario)
+    paths = RunPaths(args, scenario.name)
     predictor = load_predictor(args.predictor)
+    bar = tqdm(total=args.trials, unit="trial", file=sys.stderr, disable=True if args.quiet else None,
+               dynamic_ncols=True, leave=False)
+    say = bar.write
     events = None
-    if args.events is not None:
-        args.events.parent.mkdir(parents=True, exist_ok=True)
-        events = open(args.events, "w")
-    echo = None if args.quiet else print
+    if paths.events is not None:
+        paths.events.parent.mkdir(parents=True, exist_ok=True)
+        events = open(paths.events, "w")
     video = rerun_log = None
     driver_factory = None
-    if args.video is not None or args.rerun is not None:
+    if paths.video is not None or paths.rerun is not None:
         from demo.video import RecordingDriver
 
         driver_factory = RecordingDriver
-    results = []
+    results, interrupted = [], False
     t0 = time.perf_counter()
+
+    def save_report(complete: bool) -> None:
+        if paths.report is not None:
+            write_report(paths.report, build_report(scenario.name, predictor.name, results, args.trials, complete))
+
+    if paths.folder is not None:
+        say(f"writing to {paths.folder}/")
     try:
-        with TrialRunner(scenario, predictor, gui=args.gui, echo=echo, events_jsonl=events,
+        with TrialRunner(scenario, predictor, gui=args.gui, echo=say if args.verbose else None, events_jsonl=events,
                          driver_factory=driver_factory) as runner:
-            if args.video is not None:
+            if paths.video is not None:
                 from demo.video import EpisodeVideo
 
                 wc, cc = scenario.wrist_camera, scenario.ceiling_camera
-                video = EpisodeVideo(args.video, (wc.width, wc.height), (cc.width, cc.height),
+                video = EpisodeVideo(paths.video, (wc.width, wc.height), (cc.width, cc.height),
                                      runner.driver.recorder.fps)
-            if args.rerun is not None:
+            if paths.rerun is not None:
                 from demo.rerun_log import RerunLog
 
-                rerun_log = RerunLog(args.rerun, scenario)
-            print(f"{scenario.name}: {args.trials} trials from seed {args.seed}, predictor {predictor.name}, "
-                  f"robot {runner.world.robot.name}", flush=True)
-            for k in range(args.trials):
-                seed = args.seed + k
-                result = runner.run(seed)
-                results.append(result)
-                frames = runner.driver.recorder.take() if driver_factory is not None else []
-                if video is not None:
-                    video.add_trial(frames, runner.world.sensors.ceiling_camera, f"seed {seed} {predictor.name}",
-                                    result.predicted_end_xy_m, result.true_end_xy_m, runner.rest_height_m,
-                                    result.recovery.events)
-                if rerun_log is not None:
-                    rerun_log.log_trial(runner, result, frames)
-                print(progress_line(k + 1, args.trials, result), flush=True)
+                rerun_log = RerunLog(paths.rerun, scenario)
+            say(f"{scenario.name}: {args.trials} trials from seed {args.seed}, predictor {predictor.name}, robot "
+                f"{runner.world.robot.name}")
+            try:
+                for k in range(args.trials):
+                    seed = args.seed + k
+                    result = runner.run(seed)
+                    results.append(result)
+                    recorder = getattr(runner.driver, "recorder", None)
+                    frames = recorder.take() if recorder is not None else []
+                    if video is not None and (k == 0 or not paths.first_trial_only):
+                        video.add_trial(frames, runner.world.sensors.ceiling_camera, f"seed {seed} {predictor.name}",
+                                        result.predicted_end_xy_m, result.true_end_xy_m, runner.rest_height_m,
+                                        result.recovery.events)
+                        if paths.first_trial_only and paths.rerun is None:
+                            runner.driver.recorder = None       # the rest need no frames
+                    if rerun_log is not None:
+                        rerun_log.log_trial(runner, result, frames)
+                    say(progress_line(k + 1, args.trials, result))
+                    bar.update(1)
+                    save_report(complete=k + 1 == args.trials)
+            except KeyboardInterrupt:
+                interrupted = True
     finally:
+        bar.close()
         if video is not None:
             video.close()
         if rerun_log is not None:
             rerun_log.close()
         if events is not None:
             events.close()
-    report = build_report(scenario.name, predictor.name, results)
+    if interrupted:
+        save_report(complete=False)
+    report = build_report(scenario.name, predictor.name, results, args.trials, not interrupted)
     print(summary_table(report, results))
     print(f"total wall time {time.perf_counter() - t0:.1f} s")
-    if args.report is not None:
-        print(f"wrote {write_report(args.report, report)}")
-    plot_path = args.plot or (args.report.with_name(args.report.stem + "_topdown.png") if args.report else None)
-    if plot_path is not None:
-        print(f"wrote {plot_topdown(plot_path, scenario, results, f'{scenario.name}, predictor {predictor.name}')}")
-    if args.video is not None:
-        print(f"wrote {args.video} ({video.frames_written} frames)")
-    if args.rerun is not None:
-        print(f"wrote {args.rerun}")
+    if results:
+        plot_topdown(paths.plot, scenario, results, f"{scenario.name}, predictor {predictor.name}")
+        for p in (paths.report, paths.plot, paths.video, paths.events, paths.rerun):
+            if p is not None:
+                print(f"wrote {p}")
+    if interrupted:
+        print(f"interrupted after {len(results)} of {args.trials} trials; the report keeps the finished ones and "
+              "says it is incomplete", file=sys.stderr)
+        return 130
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     from devices.errors import DeviceError
     from recovery.errors import RecoveryError
     from robots.description import RobotDescriptionError
     from sim.errors import SimError
 
     try:
-        args = build_parser().parse_args(argv)
         return run(args)
-    except (_UserError, SimError, RecoveryError, DeviceError, RobotDescriptionError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except (CliError, SimError, RecoveryError, DeviceError, RobotDescriptionError) as exc:
+        return fail(exc)
     except OSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        return fail(f"{os_error_text(exc)}{where}")
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+        fail("interrupted before the first trial finished; nothing was written")
         return 130
 
 

@@ -5,7 +5,7 @@ driver, and the recovery's kinematics and motion. `run(seed)`:
 
 1. runs the dataset's drop in the world (`sim.episode_drop.run_episode_drop`) and lets the driver hold the arm until
    the audio clip is complete (`audio.duration_s` after the release: the robot predicts only then);
-2. builds the robot's observation (`recovery.observation.observe_drop`: tracker, observed track, PCM audio) and the
+2. builds the robot's observation (`recovery.drop_observation.observe_drop`: tracker, observed track, PCM audio) and the
    calibration it has (the release camera, the ceiling camera, the microphone positions, the object's rest height);
 3. runs the recovery state machine (`recovery.episode.recover`) through the driver;
 4. measures from the simulator (`sim.episode_truth`), for the report only: the true end position, whether the
@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception.observation import Calibration, rest_height_of
+from perception.data.observation import Calibration, rest_height_of
+from recovery.drop_observation import DropObservation, observe_drop
 from recovery.episode import ASKED_FOR_HELP, ENVELOPE_VIOLATION, GRASPED, RecoveryOutcome, recover
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
-from recovery.observation import DropObservation, observe_drop
 from recovery.prediction import EndPredictor
 from rig.mic_array import mic_positions_from_mapping
 from sim.episode_drop import run_episode_drop

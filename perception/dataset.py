@@ -15,9 +15,9 @@ In Python::
     drop.end_xy_m, drop.seed, drop.split  # (2,) world m, int, 'train' / 'val' / 'test'
     ds.split("train"), ds.normalizer, ds.calibration, ds.camera("wrist")
 
-The file format is in docs/dataset_format.md; the modules are `perception.dataset_format` (format and loader),
-`perception.dataset_generate` (generation), `perception.dataset_stats` (Fig. 4), `perception.audio_features` and
-`perception.torch_dataset` (model inputs).
+The file format is in docs/dataset_format.md; the modules are `perception.data.format` (format and loader),
+`datagen.generate` (generation), `perception.data.stats` (Fig. 4), `perception.audio.features` and
+`perception.data.torch_dataset` (model inputs).
 
 Exit codes: 0 done; 1 a drop file failed its check, the camera calibration failed, the simulation failed repeatedly or
 a worker process died; 2 bad input (unknown scenario, bad numbers, a folder holding another dataset, a missing,
@@ -30,14 +30,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from perception.dataset_format import (FORMAT_VERSION, DatasetError, Drop, DropDataset, array_checksum, make_split,
-                                       open_dataset, read_drop_file, read_manifest)
-from perception.dataset_generate import (GenerationConflict, GenerationInterrupted, GenerationOptions,
-                                         GenerationResult, calibrate_dataset, generate)
+from perception.data.format import (FORMAT_VERSION, DatasetError, Drop, DropDataset, array_checksum, make_split,
+                                    open_dataset, read_drop_file, read_manifest)
 
 __all__ = ["FORMAT_VERSION", "DatasetError", "Drop", "DropDataset", "open_dataset", "read_drop_file", "read_manifest",
-           "array_checksum", "make_split", "generate", "GenerationConflict", "GenerationInterrupted",
-           "GenerationOptions", "GenerationResult", "calibrate_dataset", "main"]
+           "array_checksum", "make_split", "main"]
 
 
 def _error(msg: str) -> None:
@@ -45,13 +42,17 @@ def _error(msg: str) -> None:
 
 
 def _cmd_generate(args) -> int:
+    # Generation needs the simulator: it lives in datagen, imported only for this command.
+    from datagen.generate import GenerationConflict, GenerationInterrupted, generate
     from perception.errors import CalibrationError
+    from rig.cli import CliError, check_output_dir
     from sim.errors import SimError
 
-    for name, value, least in (("--count", args.count, 1), ("--workers", args.workers, 1), ("--seed", args.seed, 0)):
-        if value is not None and value < least:
-            _error(f"{name} must be at least {least}, got {value}")
-            return 2
+    try:
+        check_output_dir(args.out, "--out")
+    except CliError as exc:
+        _error(str(exc))
+        return 2
     try:
         res = generate(args.scenario, args.count, args.seed, args.out, args.workers, progress=not args.quiet)
     except GenerationInterrupted as exc:
@@ -82,15 +83,28 @@ def _cmd_generate(args) -> int:
 
 
 def _os_error(exc: OSError) -> str:
-    """One line for an OSError: what failed and on which path."""
+    """One line for an OSError: what failed and where (the folder, for a temporary file's error)."""
+    from rig.files import is_temp_name
+
     what = exc.strerror or str(exc) or type(exc).__name__
-    path = f": {exc.filename}" if exc.filename else ""
-    return f"I/O error ({type(exc).__name__}): {what}{path}"
+    where = Path(exc.filename) if exc.filename else None
+    if where is not None and is_temp_name(where.name):
+        where = where.parent
+    return f"I/O error ({type(exc).__name__}): {what}" + (f": {where}" if where is not None else "")
 
 
 def _cmd_stats(args) -> int:
-    from perception.dataset_stats import run_stats
+    from perception.data.stats import run_stats
+    from rig.cli import IMAGE_SUFFIXES, CliError, check_output_file
 
+    try:
+        if args.plot is not None:
+            check_output_file(args.plot, "--plot", IMAGE_SUFFIXES)
+        if args.json is not None:
+            check_output_file(args.json, "--json", (".json",))
+    except CliError as exc:
+        _error(str(exc))
+        return 2
     try:
         ds = open_dataset(args.folder)
     except DatasetError as exc:
@@ -124,7 +138,7 @@ def _cmd_verify(args) -> int:
 
 
 def _cmd_import_authors(args) -> int:
-    from perception.authors_import import import_authors, load_calibration_file
+    from perception.data.authors_import import import_authors, load_calibration_file
 
     try:
         calib = load_calibration_file(args.calibration) if args.calibration is not None else None
@@ -139,25 +153,28 @@ def _cmd_import_authors(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m perception.dataset", description="Generate, check and summarise drop "
-                                "datasets (format: docs/dataset_format.md).")
-    sub = p.add_subparsers(dest="command", required=True)
+    from rig.cli import Parser, non_negative_int, positive_int
+
+    p = Parser(prog="python -m perception.dataset", description="Generate, check and summarise drop datasets "
+               "(format: docs/dataset_format.md).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     g = sub.add_parser("generate", help="simulate drops until COUNT are accepted (resumable)")
     g.add_argument("--scenario", required=True, help="scenario YAML path or bundled name (cube_30cm, cube_35cm, "
                                                      "prism_30cm)")
-    g.add_argument("--count", type=int, required=True, help="accepted drops wanted")
-    g.add_argument("--seed", type=int, default=0, help="base seed: drops use seeds SEED, SEED+1, ... (default 0)")
+    g.add_argument("--count", type=positive_int, required=True, help="accepted drops wanted")
+    g.add_argument("--seed", type=non_negative_int, default=0,
+                   help="base seed: drops use seeds SEED, SEED+1, ... (default 0; see docs/seeds.md for the blocks)")
     g.add_argument("--out", type=Path, required=True, help="dataset folder (created; rerun to resume)")
-    g.add_argument("--workers", type=int, default=None, help="worker processes (default: os.cpu_count())")
+    g.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: os.cpu_count())")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_generate)
     s = sub.add_parser("stats", help="print summary numbers and draw the paper's Fig. 4")
-    s.add_argument("folder", type=Path)
-    s.add_argument("--plot", type=Path, default=None, help="PNG path for the figure")
+    s.add_argument("folder", type=Path, help="dataset folder")
+    s.add_argument("--plot", type=Path, default=None, help="image path for the figure (.png, .pdf, .svg)")
     s.add_argument("--json", type=Path, default=None, help="also write the summary as JSON")
     s.set_defaults(func=_cmd_stats)
     v = sub.add_parser("verify", help="read every drop file and check its checksum")
-    v.add_argument("folder", type=Path)
+    v.add_argument("folder", type=Path, help="dataset folder")
     v.set_defaults(func=_cmd_verify)
     a = sub.add_parser("import-authors", help="convert the authors' published archive (dataset_archive/audio, "
                                               "obs_traj, trajectory, partition.json) into this format")

@@ -9,17 +9,18 @@ status 2 with one line on stderr for a user error.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m perception.ensemble", description=__doc__.split("\n\n")[0])
-    p.add_argument("checkpoints", nargs="+", type=Path)
-    p.add_argument("--out", required=True, type=Path)
+    from rig.cli import Parser, description_of
+
+    p = Parser(prog="python -m perception.ensemble", description=description_of(__doc__))
+    p.add_argument("checkpoints", nargs="+", type=Path, help="the member checkpoints (networks of one model)")
+    p.add_argument("--out", required=True, type=Path, help="the averaging checkpoint to write (required)")
     args = p.parse_args(argv)
-    from perception.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from perception.learning.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from perception.models.networks import NetworkModel
 
     try:

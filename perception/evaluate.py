@@ -3,12 +3,14 @@
     python -m perception.evaluate --data data/S --checkpoints checkpoints/ --report table1.json --markdown table1.md \
         [--split test|all] [--plots DIR] [--models multimodal b1 b6] [--view-height 0.30]
 
-Every `*.pt` file in `--checkpoints` is loaded with `perception.checkpoint.load_checkpoint` and reported under its file
+Every `*.pt` file in `--checkpoints` is loaded with `perception.learning.checkpoint.load_checkpoint` and reported
+under its file
 name's stem (`b6.pt` -> "b6"); B1 (no training) is always added as "b1" unless a `b1.pt` is there. Each drop's
 `Observation` is read once and the same list goes to every model's `predict_batch` (in chunks of `--chunk` drops,
 so the audio of a whole dataset is never in memory at once); models never see the truth.
 
-Metrics (`perception.metrics`): task success rate at the scenario's `recovery.view_height_m` (or `--view-height`) and
+Metrics (`perception.learning.metrics`): task success rate at the scenario's `recovery.view_height_m` (or
+`--view-height`) and
 at 0.25, 0.30, 0.35, 0.45 m; target displacement error (cm): mean, standard deviation, median; the two-tailed paired
 t-test p-value of each model's per-drop errors against the "multimodal" model's (null for the multimodal model itself
 and when there is no multimodal checkpoint). The object's half-size for the visibility margin is half the scenario's
@@ -41,12 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.checkpoint import CheckpointError, load_checkpoint
-from perception.dataset_format import DatasetError
+from perception.data.format import DatasetError
+from perception.data.observation import ObservationDataset, observation_of, truth_of, view_height_of
 from perception.errors import PerceptionError
-from perception.metrics import (displacement_error_cm, height_key, paired_p_value, report_heights, summarise,
-                                task_success_by_height)
-from perception.observation import ObservationDataset, observation_of, truth_of
+from perception.learning.metrics import (displacement_error_cm, height_key, paired_p_value, report_heights, summarise,
+                                         task_success_by_height)
 
 SPLIT_CHOICES = ("test", "all", "train", "val")
 REFERENCE = "multimodal"
@@ -75,6 +76,7 @@ def find_checkpoints(folder) -> list[Path]:
 
 def load_models(files: list[Path], only: list[str] | None = None) -> dict:
     """name -> model for the checkpoint files (stem as name) plus B1; `only` keeps these names (in that order)."""
+    from perception.learning.checkpoint import load_checkpoint       # torch: imported when models are loaded
     from perception.models import load_all
     from perception.models.b1 import B1
 
@@ -264,8 +266,10 @@ def _error(msg: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m perception.evaluate",
-                                description="Evaluate B1 and every checkpoint of a folder on a dataset (Table 1).")
+    from rig.cli import Parser
+
+    p = Parser(prog="python -m perception.evaluate",
+               description="Evaluate B1 and every checkpoint of a folder on a dataset (Table 1).")
     p.add_argument("--data", type=Path, required=True, help="dataset folder")
     p.add_argument("--checkpoints", type=Path, required=True, help="folder of *.pt checkpoints")
     p.add_argument("--report", type=Path, default=None, help="JSON report path")
@@ -282,6 +286,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from rig.cli import CliError, check_output_dir, check_output_file
+
+    try:
+        for option, path, suffixes in (("--report", args.report, (".json",)), ("--markdown", args.markdown, (".md",))):
+            if path is not None:
+                check_output_file(path, option, suffixes)
+        if args.plots is not None:
+            check_output_dir(args.plots, "--plots")
+    except CliError as exc:
+        _error(str(exc))
+        return 2
     try:
         if args.split not in SPLIT_CHOICES:
             raise EvaluationError(f"--split {args.split!r} is not valid; choose one of {', '.join(SPLIT_CHOICES)}")
@@ -293,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         scenario = ds.drops.manifest.get("scenario", {})
         view_h = args.view_height
         if view_h is None:
-            view_h = float(scenario.get("recovery", {}).get("view_height_m", 0.30))
+            view_h = view_height_of(scenario)
         if not (np.isfinite(view_h) and 0.0 < view_h <= 5.0):
             raise EvaluationError(f"--view-height {view_h!r} must be in (0, 5] m")
         half = float(scenario.get("object", {}).get("size_m", 0.03)) / 2.0
@@ -309,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
             args.markdown.write_text(table)
         if args.plots is not None:
             write_plots(result, args.plots, ds.calibration)
-    except (EvaluationError, DatasetError, CheckpointError, PerceptionError) as exc:
+    except (EvaluationError, DatasetError, PerceptionError) as exc:     # CheckpointError is a PerceptionError
         _error(str(exc))
         return 2
     except OSError as exc:

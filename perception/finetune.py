@@ -159,7 +159,7 @@ def fine_tune(base, data, recipe, train_only: tuple[str, ...] = ()):
             others keep their weights. Empty: every part is trained.
     """
     from perception.models.networks import NetworkModel
-    from perception.training import fit
+    from perception.learning.training import fit
 
     members = base.members()
     for m in members:
@@ -190,7 +190,7 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
     from perception.models.b1 import B1
     from perception.models.b6 import B6, continue_boosting, dataset_design
     from perception.models.networks import NetworkModel
-    from perception.training import TrainData
+    from perception.learning.training import TrainData
 
     if train_only and not isinstance(model, NetworkModel):
         raise FineTuneError(f"--train-only applies to networks, not to {model.name}")
@@ -225,7 +225,7 @@ def adapt_and_cross_validate(model, ds, args, train_only: tuple[str, ...], progr
 
 
 def network_recipe(args):
-    from perception.training import Recipe
+    from perception.learning.training import Recipe
 
     return Recipe(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, milestones=(), weight_decay=0.0,
                   grad_clip=0.0, seed=args.seed, momentum=args.momentum)
@@ -246,7 +246,7 @@ def heldout_predictor(model, heldout_ds, progress: bool) -> Callable:
     """
     from perception.models.b6 import B6, dataset_design
     from perception.models.networks import NetworkModel
-    from perception.training import TrainData
+    from perception.learning.training import TrainData
 
     if isinstance(model, NetworkModel):
         data = TrainData.load(heldout_ds, model, progress=progress)
@@ -261,7 +261,7 @@ def error_summary(xy: np.ndarray, truth_xy: np.ndarray, truth_pos: np.ndarray, c
                   height: float) -> tuple[np.ndarray, dict]:
     """(n,) end errors (cm) of (n, 2) end points `xy` (m), and their `summarize_errors` with the task success rate
     at `height` (truth_pos: (n, 3) true rest positions, m)."""
-    from perception.metrics import displacement_error_cm, task_success
+    from perception.learning.metrics import displacement_error_cm, task_success
 
     e = displacement_error_cm(xy, truth_xy)
     return e, dict(summarize_errors(e), task_success_rate=float(np.mean(task_success(xy, truth_pos, calibration,
@@ -273,7 +273,7 @@ def heldout_report(zero_shot_xy: np.ndarray, fold_xy: list, all_xy: np.ndarray, 
     """Errors on a held-out dataset of the model as it is, of each fold's adapted model and of the model adapted to
     every drop: summaries (cm, task success at `height`) and each adapted model's paired t-test against the model as
     it is. All arrays (m, 2) end points (m) of the same m drops; truth_pos (m, 3) rest positions (m)."""
-    from perception.metrics import paired_p_value
+    from perception.learning.metrics import paired_p_value
 
     e0, zero_shot = error_summary(zero_shot_xy, truth_xy, truth_pos, calibration, height)
 
@@ -291,7 +291,7 @@ def before_after(cv: dict, truth_xy: np.ndarray, truth_pos: np.ndarray, calibrat
     Args:
         truth_xy: (n, 2) true end points (m); truth_pos: (n, 3) true rest positions (m), for task success.
     """
-    from perception.metrics import paired_p_value
+    from perception.learning.metrics import paired_p_value
 
     ends = {"zero_shot": cv["before_end_xy_m"], "fine_tuned": cv["after_end_xy_m"],
             "shift_corrected": shift_corrected(cv["before_end_xy_m"], truth_xy, cv["folds"])}
@@ -307,7 +307,7 @@ def table2(results: dict) -> dict:
     """name -> report entry of every model (the `--checkpoints` report's "models"), with each model's paired t-test
     against the multimodal model's errors, zero-shot against zero-shot and adapted against adapted, and its per-drop
     end points (m, in the report's drop order) before and after."""
-    from perception.metrics import paired_p_value
+    from perception.learning.metrics import paired_p_value
 
     ref = results.get(REFERENCE)
     out = {}
@@ -343,13 +343,15 @@ def table2_markdown(report: dict) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m perception.finetune", description=__doc__.split("\n\n")[0])
+    from rig.cli import Parser, description_of
+
+    p = Parser(prog="python -m perception.finetune", description=description_of(__doc__))
     p.add_argument("--data", required=True, type=Path, help="dataset folder (every drop is used)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--checkpoint", type=Path, help="one trained checkpoint (a network or b6)")
     which.add_argument("--checkpoints", type=Path, help="a folder of checkpoints: B1 and every one of them (Table 2)")
     p.add_argument("--models", nargs="+", default=None, help="with --checkpoints: only these (checkpoint stems, b1)")
-    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--folds", type=int, default=5, help="cross-validation folds")
     p.add_argument("--lr", type=float, default=1e-5, help="networks: Adam's learning rate (default 1e-5)")
     p.add_argument("--momentum", type=float, default=0.0,
                    help="networks: Adam's momentum, beta1 (default 0, the paper's; training uses 0.9)")
@@ -370,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heldout", type=Path, default=None, metavar="DIR",
                    help="with --checkpoint: also evaluate the model as it is, each fold's adapted model and the "
                         "model adapted to all drops on every drop of this dataset (one with no seed of --data)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
@@ -405,14 +407,23 @@ def _check_args(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from perception.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-    from perception.dataset_format import DatasetError
+    from perception.learning.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from perception.data.format import DatasetError
     from perception.errors import PerceptionError
     from perception.evaluate import find_checkpoints, load_models
-    from perception.observation import ObservationDataset
-    from sim.scenario import scenario_from_dict
+    from perception.data.observation import ObservationDataset, view_height_of
+
+    from rig.cli import CliError, check_output_file
 
     progress = not args.no_progress
+    try:
+        for option, path, suffixes in (("--report", args.report, (".json",)), ("--markdown", args.markdown, (".md",)),
+                                       ("--out", args.out, (".pt",))):
+            if path is not None:
+                check_output_file(path, option, suffixes)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     try:
         _check_args(args)
         if args.checkpoint is not None:
@@ -430,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise FineTuneError(f"--train-only: {unknown[0]!r} is not a module of the {base.name} network; its "
                                     f"parts are {', '.join(trainable_parts(base))} (or a module inside one, e.g. "
                                     "decoder.mlp.5)")
-        height = scenario_from_dict(ds.drops.manifest["scenario"]).recovery.view_height_m
+        height = view_height_of(ds.drops.manifest["scenario"])
         truth_xy = ds.end_xy_m()
         truth_pos = np.stack([ds.truth(i).end_position_m for i in range(len(ds))])   # read once, for every model
         heldout = fold_heldout_xy = None
@@ -482,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
             truth_pos_h = np.stack([heldout.truth(i).end_position_m for i in range(len(heldout))])
             report["heldout"] = dict(dataset=str(args.heldout), n_drops=len(heldout), **heldout_report(
                 predict_heldout(base), fold_heldout_xy, predict_heldout(adapted), heldout.end_xy_m(), truth_pos_h,
-                heldout.calibration, scenario_from_dict(heldout.drops.manifest["scenario"]).recovery.view_height_m))
+                heldout.calibration, view_height_of(heldout.drops.manifest["scenario"])))
             h = report["heldout"]
             folds_text = ", ".join(f"{f['tde_cm_mean']:.2f} (p = {_p(f['p_value_paired'])})" for f in h["folds"])
             print(f"held out, {len(heldout)} drops of {args.heldout}: end error (cm) as it is "

@@ -9,7 +9,7 @@
     pred.end_xy_m                                      # (2,) world xy on the table (m)
 
 Inputs are checked at the boundary: audio (7, N) float full-scale at 48 kHz, finite; observed_px (65, 2) finite wrist
-px; calibration a `perception.observation.Calibration`. Every well-formed drop gets an answer (silence, no impact,
+px; calibration a `perception.data.observation.Calibration`. Every well-formed drop gets an answer (silence, no impact,
 clipping, a dead channel, a short track); a drop no model can answer raises `perception.errors.PredictionError`, whose
 `reason` says why (`ObservationError`, one of them, names a malformed input). A missing, damaged or foreign checkpoint
 raises `CheckpointError`.
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.checkpoint import CheckpointError, checkpoints_dir, load_checkpoint, shipped_checkpoint
+from perception.data.observation import SAMPLE_RATE_HZ, Calibration, Observation, ObservationError
+from perception.learning.checkpoint import CheckpointError, checkpoints_dir, load_checkpoint, shipped_checkpoint
 from perception.models.base import EndPointModel, Prediction
-from perception.observation import SAMPLE_RATE_HZ, Calibration, Observation, ObservationError
 
 DEFAULT_MODEL = "multimodal"
 
@@ -71,7 +71,7 @@ class Predictor:
             PredictionError: the drop cannot be answered (`reason` says why).
         """
         if not isinstance(calibration, Calibration):
-            raise ObservationError(f"calibration must be a perception.observation.Calibration, got "
+            raise ObservationError(f"calibration must be a perception.data.observation.Calibration, got "
                                    f"{type(calibration).__name__}")
         return self.model.predict(Observation(np.asarray(audio), np.asarray(observed_px), sample_rate), calibration)
 

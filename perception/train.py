@@ -37,11 +37,11 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
     """
     import torch
 
-    from perception.checkpoint import save_checkpoint
+    from perception.learning.checkpoint import save_checkpoint
     from perception.models.base import MODELS
     from perception.models.networks import MultimodalModel  # noqa: F401
-    from perception.observation import ObservationDataset
-    from perception.training import TrainData, fit, reference_point
+    from perception.data.observation import ObservationDataset
+    from perception.learning.training import TrainData, fit, reference_point
 
     train_ds = ObservationDataset(data_dir, "train")
     val_ds = ObservationDataset(data_dir, "val")
@@ -50,7 +50,7 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
     import numpy as np
 
     from perception.models.networks import NetworkModel
-    from perception.training import end_errors_cm
+    from perception.learning.training import end_errors_cm
 
     observed = train_ds.observed_px()
     normalizer = train_ds.drops.normalizer if config == "paper" else None
@@ -88,20 +88,22 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m perception.train", description=__doc__.split("\n\n")[0])
+    from rig.cli import Parser, description_of
+
+    p = Parser(prog="python -m perception.train", description=description_of(__doc__))
     p.add_argument("--data", required=True, type=Path, help="dataset folder (its train and val splits are used)")
     p.add_argument("--model", required=True, help=f"one of {', '.join(TRAINABLE)}")
     p.add_argument("--config", default="default", help="default or paper (multimodal only)")
     p.add_argument("--out", required=True, type=Path, help="checkpoint file to write")
     p.add_argument("--recipe", default="ours", help="ours or paper (networks; the paper configuration: paper)")
     p.add_argument("--epochs", type=int, default=None, help="override the recipe's epoch count")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="training seed (the ensemble's k-th member uses seed + k)")
     p.add_argument("--ensemble", type=int, default=1, help="networks: train this many seeds and average them")
     p.add_argument("--end-weight", type=float, default=None,
                    help="networks (default configuration): the end point's weight in the loss (default 10)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
@@ -126,15 +128,21 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():
         return _error(f"--data {args.data}: no such dataset folder")
-    if args.out.exists() and args.out.is_dir():
-        return _error(f"--out {args.out} is a folder; give a checkpoint file name")
+    from rig.cli import CliError, check_output_file
+
+    try:
+        check_output_file(args.out, "--out", (".pt",))
+        if args.log is not None:
+            check_output_file(args.log, "--log", (".csv",))
+    except CliError as exc:
+        return _error(str(exc))
     import dataclasses
 
     import torch
 
-    from perception.dataset_format import DatasetError
+    from perception.data.format import DatasetError
     from perception.errors import PerceptionError
-    from perception.training import Recipe
+    from perception.learning.training import Recipe
 
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     recipe = Recipe.paper(args.seed) if (args.recipe == "paper" or args.config == "paper") else Recipe(seed=args.seed)
@@ -144,9 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         if args.model == "b6":
-            from perception.checkpoint import save_checkpoint
+            from perception.learning.checkpoint import save_checkpoint
             from perception.models import b6
-            from perception.observation import ObservationDataset
+            from perception.data.observation import ObservationDataset
 
             model, info = b6.fit(ObservationDataset(args.data, "train"), ObservationDataset(args.data, "val"),
                                  config=args.config, seed=args.seed)

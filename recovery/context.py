@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from devices.arm import ArmDriver, WristFrame
-from perception.tracking import ColorTracker, Detection
+from perception.vision.tracking import ColorTracker, Detection
 from recovery.events import EventLog
 
 

@@ -1,6 +1,6 @@
 """The recovery state machine: drop -> predict -> plan -> move -> look -> re-centre -> grasp -> verify.
 
-`recover` runs one episode from the moment the robot knows the drop (`recovery.observation.DropObservation`) until
+`recover` runs one episode from the moment the robot knows the drop (`recovery.drop_observation.DropObservation`) until
 the object is held or the robot has asked for help. Each step is an event of the episode's `EventLog` (one JSON line,
 one readable line):
 
@@ -29,12 +29,12 @@ import numpy as np
 
 from devices.arm import ArmDriver
 from devices.errors import DriverError, EnvelopeViolation
-from perception.tracking import ColorTracker
+from perception.vision.tracking import ColorTracker
 from recovery.context import RecoveryContext, Sighting
+from recovery.drop_observation import DropObservation
 from recovery.errors import GraspFailed, IKFailed, ObjectNotFound, TargetUnreachable
 from recovery.events import EventLog
 from recovery.grasp import GraspResult, grasp_once
-from recovery.observation import DropObservation
 from recovery.prediction import EndPredictor, PredictedEnd
 from recovery.reachability import OFF_TABLE, check_spot
 from recovery.recentre import find_object, look_from, recentre

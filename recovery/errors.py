@@ -57,5 +57,4 @@ class GraspFailed(RecoveryError):
     """The grasp did not hold the object (fingers closed fully, or the object was not lifted)."""
 
 
-__all__ = ["RecoveryError", "DriverError", "EnvelopeViolation", "ENVELOPE_KINDS", "IKFailed", "IK_REASONS",
-           "TargetUnreachable", "ObjectNotFound", "GraspFailed"]
+__all__ = ["RecoveryError", "IKFailed", "IK_REASONS", "TargetUnreachable", "ObjectNotFound", "GraspFailed"]

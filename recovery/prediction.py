@@ -20,8 +20,8 @@ from typing import Callable
 
 import numpy as np
 
+from recovery.drop_observation import DropObservation
 from recovery.errors import RecoveryError
-from recovery.observation import DropObservation
 
 SEARCH_ONLY = "search-only"
 DEFAULT_MODEL = "multimodal"

@@ -1,8 +1,8 @@
-"""Pinhole camera models and headless PyBullet rendering.
+"""Pinhole camera models: intrinsics, poses, projection, and the OpenGL matrices a renderer needs.
 
 Camera frames follow OpenCV: x right, y down, z along the optical axis. `T_world_cam` (4, 4) maps camera-frame points
-to the world frame. Pixel (0, 0) is the centre of the
-top-left pixel, as in OpenCV.
+to the world frame. Pixel (0, 0) is the centre of the top-left pixel, as in OpenCV. Rendering through a camera is the
+simulator's (`sim.rendering.render`).
 """
 from __future__ import annotations
 
@@ -119,26 +119,6 @@ class PinholeCamera:
         P[2, 3] = -2.0 * far_m * near_m / (far_m - near_m)
         P[3, 2] = -1.0
         return list(P.T.reshape(-1))
-
-    def render_rgbd(self, client, near_m: float = 0.01, far_m: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
-        """Render with PyBullet's software renderer on `client` (a BulletClient).
-
-        Returns:
-            rgb: (H, W, 3) uint8. depth: (H, W) float32 OpenGL depth-buffer values in [0, 1] (1 = nothing drawn);
-            comparable between renders with the same camera, near and far.
-        """
-        from sim.bullet import pb
-
-        k = self.intrinsics
-        _, _, rgba, depth, _ = client.getCameraImage(
-            k.width, k.height, viewMatrix=self.view_matrix_gl(), projectionMatrix=self.projection_matrix_gl(near_m, far_m),
-            shadow=0, renderer=pb.ER_TINY_RENDERER, flags=pb.ER_NO_SEGMENTATION_MASK)
-        img = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)
-        return np.ascontiguousarray(img[:, :, :3]), np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
-
-    def render(self, client, near_m: float = 0.01, far_m: float = 10.0) -> np.ndarray:
-        """Render an RGB image (H, W, 3) uint8 of everything visible in `client`."""
-        return self.render_rgbd(client, near_m, far_m)[0]
 
 
 def look_down_pose(position_m, yaw_rad: float = 0.0) -> np.ndarray:

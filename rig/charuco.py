@@ -16,7 +16,7 @@ about 5.8 px per bit in the wrist camera's native 640x480 frame at 0.45 m, 2.9 p
 corners in the wrist frames, 23 of 24 in that ceiling frame), but the corners are better localised at higher
 resolution: calibration uses one still per camera rendered with `Intrinsics.scaled`, the wrist at 640x480 and the
 ceiling at 1280x960 (about 800 px per metre of table or more), and the homography is rescaled to the tracking resolution
-(`perception.calibration.TablePlaneMapping.rescaled`), as a real rig calibrates from a high-resolution snapshot.
+(`perception.vision.calibration.TablePlaneMapping.rescaled`), as a real rig calibrates from a high-resolution snapshot.
 `calibration_still_intrinsics` gives the smallest whole-factor still resolution for a px-per-bit target (3 by default:
 the wrist frames as they are, 1280x960 for a 640x480 or 320x240 ceiling camera covering 1.6 m).
 """
@@ -82,15 +82,15 @@ class MarkerConfig:
         have = _DICTIONARY_SIZES[self.dictionary]
         if need > have:
             raise ConfigError(f"dictionary: {self.dictionary!r} holds {have} markers, but 4 boards of "
-                                f"{self.squares_x}x{self.squares_y} squares need {need}; choose a larger dictionary "
-                                f"({', '.join(k for k, v in _DICTIONARY_SIZES.items() if v >= need)}) or smaller boards")
+                              f"{self.squares_x}x{self.squares_y} squares need {need}; choose a larger dictionary "
+                              f"({', '.join(k for k, v in _DICTIONARY_SIZES.items() if v >= need)}) or smaller boards")
         w, h = self.plate_size_m
         c = np.asarray(self.centres_xy_m, dtype=float)
         for i in range(4):
             for j in range(i + 1, 4):
                 if abs(c[i, 0] - c[j, 0]) < w and abs(c[i, 1] - c[j, 1]) < h:
-                    raise ConfigError(f"centres_xy_m: boards {i} at {tuple(map(float, c[i]))} and {j} at {tuple(map(float, c[j]))} "
-                                        f"overlap; plates are {w:.3f} x {h:.3f} m")
+                    raise ConfigError(f"centres_xy_m: boards {i} at {tuple(map(float, c[i]))} and {j} at "
+                                      f"{tuple(map(float, c[j]))} overlap; plates are {w:.3f} x {h:.3f} m")
 
     @property
     def markers_per_board(self) -> int:
@@ -143,7 +143,7 @@ def _aruco_dictionary(name: str):
 
     if name not in _DICTIONARY_SIZES:
         raise ConfigError(f"markers.dictionary: {name!r} is not valid; choose one of "
-                            f"{', '.join(repr(k) for k in _DICTIONARY_SIZES)}")
+                          f"{', '.join(repr(k) for k in _DICTIONARY_SIZES)}")
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 

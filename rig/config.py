@@ -1,8 +1,8 @@
 """Strict loading of nested dataclasses from YAML mappings.
 
 Every configuration section is a frozen dataclass whose fields carry their type and, where it matters, a valid range
-(`bounded(...)`) or a set of choices (`typing.Literal`). `from_mapping` rejects unknown keys, wrong types and out-of-range
-values with a `rig.errors.ConfigError` that names the dotted key and what would be valid.
+(`bounded(...)`) or a set of choices (`typing.Literal`). `from_mapping` rejects unknown keys, wrong types and
+out-of-range values with a `rig.errors.ConfigError` that names the dotted key and what would be valid.
 """
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import dataclasses
 import math
 import types
 import typing
+from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from rig.errors import ConfigError
@@ -127,7 +128,8 @@ def from_mapping(cls: type, data: Any, prefix: str = "") -> Any:
     if data is None:
         data = {}
     if not isinstance(data, typing.Mapping):
-        raise ConfigError(f"{where}: expected a mapping with keys {', '.join(f.name for f in dataclasses.fields(cls))}, "
+        raise ConfigError(f"{where}: expected a mapping with keys "
+                          f"{', '.join(f.name for f in dataclasses.fields(cls))}, "
                             f"got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = [k for k in data if k not in fields]
@@ -160,3 +162,32 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, tuple):
         return [to_mapping(v) for v in obj]
     return obj
+
+
+def read_yaml_mapping(path, what: str = "file") -> dict:
+    """The top-level mapping of a YAML file (a scenario, a robot description), read strictly.
+
+    Raises:
+        ConfigError, one line naming the file: unreadable, empty, a syntax error (with its line, column and problem),
+        or a top level that is not a mapping of keys (`what` names what the file should hold).
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else type(exc).__name__
+        raise ConfigError(f"{path}: cannot be read ({reason})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or "not valid YAML"
+        raise ConfigError(f"{path}: YAML syntax error{where}: {' '.join(str(problem).split())}") from None
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty; a {what} is a mapping of keys")
+    if not isinstance(data, typing.Mapping):
+        raise ConfigError(f"{path}: a {what} is a mapping of keys, but the file holds a {type(data).__name__}")
+    return dict(data)

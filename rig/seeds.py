@@ -72,8 +72,9 @@ SEED_BLOCKS: tuple[SeedBlock, ...] = (
     SeedBlock("recovery_accept", 620_000, 630_000, "evaluation",
               "closed-loop acceptance, 620000-620099, rerun after every recovery change (so development too)"),
     SeedBlock("recovery_fresh", 630_000, 640_000, "evaluation", "closed-loop check of the v4 model, 630000-630099"),
-    SeedBlock("U", 900_000, 950_000, "evaluation", "U: 150 cube_30cm drops, generated before any model; scored for every model "
-              "version, so looked at before v4 was chosen"),
+    SeedBlock("U", 900_000, 950_000, "evaluation",
+              "U: 150 cube_30cm drops, generated before any model; scored for every model version, so looked at "
+              "before v4 was chosen"),
     SeedBlock("V", 950_000, 980_000, "development", "V: 400 cube_30cm drops on which the v4 model was chosen"),
     SeedBlock("W", 980_000, 1_000_000, "evaluation", "W: 400 cube_30cm drops, looked at only after v4 was chosen"),
     SeedBlock("demo", 1_000_000, 1_010_000, "demo", "python -m demo.run's default trials and the docs' examples"),
@@ -126,5 +127,15 @@ def markdown_table(blocks=SEED_BLOCKS) -> str:
     return "\n".join(rows) + "\n"
 
 
-if __name__ == "__main__":
+def main(argv=None) -> int:
+    """`python -m rig.seeds`: print the registry as a Markdown table."""
+    from rig.cli import Parser, description_of
+
+    Parser(prog="python -m rig.seeds", description=description_of(main.__doc__)).parse_args(argv)
+    check_disjoint()
     print(markdown_table(), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

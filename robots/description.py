@@ -13,7 +13,9 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
+
+from rig.config import read_yaml_mapping
+from rig.errors import ConfigError
 
 ROBOTS_DIR = Path(__file__).resolve().parent
 URDF_DIR = ROBOTS_DIR / "urdf"
@@ -249,9 +251,9 @@ def load_robot_description(name_or_path: str | Path = "gen3") -> RobotDescriptio
     """
     path = _resolve(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise RobotDescriptionError(f"{path}: not valid YAML ({exc})") from exc
+        data = read_yaml_mapping(path, "robot description")
+    except ConfigError as exc:
+        raise RobotDescriptionError(str(exc)) from None
     top = _section(data, _TOP_KEYS, str(path), optional=_OPTIONAL_TOP_KEYS)
 
     urdf_path = _resolve_urdf(top["urdf"])

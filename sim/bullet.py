@@ -48,9 +48,47 @@ def client_id(client: "bullet_client.BulletClient") -> int:
     return client._client
 
 
+def display_problem() -> str | None:
+    """Why PyBullet's GUI cannot open here, or None when it can: on Linux it needs an X display it can reach (it would
+    otherwise wait on the X server). Checked without connecting: $DISPLAY must be set and its server's socket
+    (local: /tmp/.X11-unix/X<n>; remote: TCP port 6000 + n) must answer within half a second."""
+    if not sys.platform.startswith("linux"):
+        return None
+    display = os.environ.get("DISPLAY", "")
+    if not display:
+        return "no display: $DISPLAY is not set (run headless without --gui, or under xvfb-run)"
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return f"$DISPLAY {display!r} is not a display name like :0 or host:0"
+    import socket
+
+    try:
+        if host in ("", "unix"):
+            path = f"/tmp/.X11-unix/X{number}"
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+                s.settimeout(0.5)
+                s.connect(path)
+        else:
+            with socket.create_connection((host, 6000 + int(number)), timeout=0.5):
+                pass
+    except OSError:
+        return f"the X display {display!r} does not answer (is its X server running?)"
+    return None
+
+
 def connect(gui: bool = False) -> "bullet_client.BulletClient":
-    """A new PyBullet client: headless DIRECT by default, the GUI on request (needs a display)."""
+    """A new PyBullet client: headless DIRECT by default, the GUI on request.
+
+    Raises:
+        SimError: the GUI was asked for and no display can show it (`display_problem`), at once.
+    """
     if gui:
+        problem = display_problem()
+        if problem:
+            from sim.errors import SimError
+
+            raise SimError(f"PyBullet's GUI needs a display: {problem}")
         return bullet_client.BulletClient(pb.GUI)
     with _quiet_file_descriptors():
         return bullet_client.BulletClient(pb.DIRECT)

@@ -9,21 +9,25 @@ summary.json.
 """
 from __future__ import annotations
 
-import argparse
 import functools
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rig.cameras import PinholeCamera
-from sim.audio.synth import AudioClip, synthesize_drop_audio
 from sim.contacts import ContactLog, Impact
 from sim.errors import SimError
 from sim.scenario import Scenario, load_scenario
-from sim.world import DropWorld, ReleaseDisturbance, drop_seeds
+
+# The world (PyBullet, Pinocchio) and the audio synthesis (scipy.signal) are imported where a drop runs, so that
+# `python -m sim.drop --help` and a bad argument answer at once.
+if TYPE_CHECKING:
+    from sim.audio.synth import AudioClip
+    from sim.world import DropWorld, ReleaseDisturbance
 
 CAMERAS = ("wrist", "ceiling")
 
@@ -116,6 +120,8 @@ def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAME
     unknown = [c for c in cameras if c not in CAMERAS]
     if unknown:
         raise ValueError(f"unknown camera {unknown[0]!r}; valid cameras are {', '.join(CAMERAS)}")
+    from sim.world import DropWorld
+
     t_start = time.perf_counter()
     # A fresh world per drop: Bullet keeps solver caches between steps, so a fresh world makes each drop depend on
     # its seed alone by construction (the set-up costs about as much as the physics).
@@ -130,6 +136,9 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
     The loop `simulate_drop` (and so the dataset generator) and `sim.episode_drop` share; `t_start` is the
     `time.perf_counter()` at which the caller started, for the record's timing.
     """
+    from sim.audio.synth import synthesize_drop_audio
+    from sim.world import drop_seeds
+
     ph = scenario.physics
     rng_release, rng_audio = drop_seeds(seed)
     disturbance = world.prepare_release(rng_release)
@@ -189,25 +198,31 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.drop", description="Simulate one drop and write its files.")
+    from rig.cli import CliError, Parser, check_output_dir, fail, non_negative_int, os_error_text
+
+    parser = Parser(prog="python -m sim.drop", description="Simulate one drop and write its files.")
     parser.add_argument("scenario", help="scenario YAML path or bundled name (cube_30cm, cube_35cm, prism_30cm)")
-    parser.add_argument("--seed", type=int, default=0, help="drop seed (default 0)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="drop seed")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder: new, empty, or an earlier drop's (replaced whole)")
     parser.add_argument("--no-video", action="store_true", help="skip rendering and the videos")
     parser.add_argument("--gui", action="store_true", help="show PyBullet's GUI while simulating (needs a display)")
     args = parser.parse_args(argv)
-    if args.seed < 0:
-        print(f"error: --seed must be a non-negative integer, got {args.seed}", file=sys.stderr)
-        return 2
-    try:
-        scenario = load_scenario(args.scenario)
-        from sim.export import write_drop
+    from sim.bullet import display_problem
+    from sim.export import check_drop_folder, write_drop
 
+    try:
+        if args.gui and display_problem():
+            raise CliError(f"--gui: {display_problem()}")
+        check_output_dir(args.out, "--out")
+        check_drop_folder(args.out)
+        scenario = load_scenario(args.scenario)
         record = simulate_drop(scenario, args.seed, cameras=() if args.no_video else CAMERAS, gui=args.gui)
         files = write_drop(record, args.out)
-    except (SimError, ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except (CliError, SimError, ValueError) as exc:
+        return fail(exc)
+    except OSError as exc:
+        return fail(f"--out {args.out}: {os_error_text(exc)}")
     t = record.timings_s
     print(f"drop {scenario.name} seed {args.seed}: {len(record.impacts)} impacts, "
           f"rest at {record.rest_time_s if record.rest_time_s is not None else float('nan'):.2f} s, "

@@ -8,7 +8,6 @@ distance from the first impact's contact point to the resting centre).
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -116,24 +115,26 @@ def plot_outcomes(scenario: Scenario, outcomes: list[DropOutcome], path: Path) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.drop_stats", description=__doc__.splitlines()[0])
-    parser.add_argument("scenario")
-    parser.add_argument("--drops", type=int, default=200)
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    from rig.cli import (IMAGE_SUFFIXES, CliError, Parser, check_output_file, description_of, fail, non_negative_int,
+                         os_error_text, positive_int)
+
+    parser = Parser(prog="python -m sim.drop_stats", description=description_of(__doc__))
+    parser.add_argument("scenario", help="scenario YAML path or bundled name")
+    parser.add_argument("--drops", type=positive_int, default=200, help="drops simulated")
+    parser.add_argument("--first-seed", type=non_negative_int, default=0, help="seed of the first drop")
+    parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help="worker processes")
     parser.add_argument("--plot", type=Path, default=None, help="write a PNG of the distribution here")
     args = parser.parse_args(argv)
-    for name, value, least in (("--drops", args.drops, 1), ("--first-seed", args.first_seed, 0),
-                               ("--workers", args.workers, 1)):
-        if value < least:
-            print(f"error: {name} must be at least {least}, got {value}", file=sys.stderr)
-            return 2
+    try:
+        if args.plot is not None:
+            check_output_file(args.plot, "--plot", IMAGE_SUFFIXES)
+    except CliError as exc:
+        return fail(exc)
     try:
         scenario = load_scenario(args.scenario)
         outcomes = drop_outcomes(scenario, range(args.first_seed, args.first_seed + args.drops), args.workers)
     except (SimError, ValueError) as exc:  # ValueError: RobotDescriptionError and other bad values
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(exc)
     s = summarize(outcomes)
     print(f"{scenario.name}: {s['drops']} drops (seeds {args.first_seed}..{args.first_seed + args.drops - 1})")
     print(f"  end outside the wrist camera's initial view: {s['ends_outside_wrist_view']:.1%}")
@@ -147,8 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             plot_outcomes(scenario, outcomes, args.plot)
         except OSError as exc:
-            print(f"error: cannot write the plot: {exc}", file=sys.stderr)
-            return 2
+            return fail(f"--plot {args.plot}: cannot be written ({os_error_text(exc)})")
         print(f"  wrote {args.plot}")
     return 0
 

@@ -1,32 +1,44 @@
-"""Writing one drop to a folder: videos, 7-channel WAV, true trajectory, contacts, a top-down plot and a summary."""
+"""Writing one drop to a folder: videos, 7-channel WAV, true trajectory, contacts, a top-down plot and a summary.
+
+Every file is written through `rig.files.atomic_output` (complete or absent, never a temporary file left, the
+umask's mode). `write_drop` fills a new hidden folder beside the target and swaps it in, so a folder that held an
+earlier drop holds exactly the new drop's files afterwards (no video of an earlier run beside a `--no-video`
+rerun), and a failure leaves the earlier folder as it was.
+"""
 from __future__ import annotations
 
 import csv
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from rig.files import UMASK, atomic_output, is_temp_name
+from sim.errors import SimError
 
-def _atomic_path(path: Path):
-    """A temporary sibling of `path` to write to before an atomic rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
+DROP_FILES = ("wrist.mp4", "ceiling.mp4", "audio.wav", "trajectory.csv", "contacts.csv", "path.png", "overview.png",
+              "summary.json")
+"""Every file a drop folder may hold (`summary.json` is always there)."""
+
+
+class DropFolderError(SimError):
+    """The output folder holds something other than an earlier drop, so it is not replaced."""
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Lay out, save atomically as PNG and close a matplotlib figure."""
+    """Lay out, save atomically (format from the suffix, PNG without one) and close a matplotlib figure."""
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
     path = Path(path)
-    tmp = _atomic_path(path)
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, format=path.suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -35,16 +47,16 @@ def write_video(frames: np.ndarray, fps: float, path: Path) -> Path:
     import cv2
 
     path = Path(path)
-    tmp = _atomic_path(path)
-    h, w = frames.shape[1:3]
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-    if not writer.isOpened():
-        tmp.unlink(missing_ok=True)
-        raise OSError(f"{path}: OpenCV could not open an MP4 writer")
-    for f in frames:
-        writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
-    writer.release()
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        h, w = frames.shape[1:3]
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+        if not writer.isOpened():
+            raise OSError(f"{path}: OpenCV could not open an MP4 writer")
+        try:
+            for f in frames:
+                writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+        finally:
+            writer.release()
     return path
 
 
@@ -53,29 +65,25 @@ def write_wav(samples: np.ndarray, sample_rate: int, path: Path) -> Path:
     from scipy.io import wavfile
 
     path = Path(path)
-    tmp = _atomic_path(path)
-    wavfile.write(tmp, int(sample_rate), np.ascontiguousarray(samples.T.astype(np.float32)))
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        wavfile.write(tmp, int(sample_rate), np.ascontiguousarray(samples.T.astype(np.float32)))
     return path
 
 
 def write_trajectory_csv(t_s: np.ndarray, position_m: np.ndarray, path: Path) -> Path:
     path = Path(path)
-    tmp = _atomic_path(path)
-    with open(tmp, "w", newline="") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t_s", "x_m", "y_m", "z_m"])
         for t, p in zip(t_s, position_m):
             w.writerow([f"{t:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}"])
-    os.replace(tmp, path)
     return path
 
 
 def write_contacts_csv(contacts, path: Path) -> Path:
     path = Path(path)
     a = contacts.arrays()
-    tmp = _atomic_path(path)
-    with open(tmp, "w", newline="") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["t_s", "x_m", "y_m", "z_m", "normal_impulse_Ns", "approach_speed_mps", "slip_speed_mps",
                     "surface", "new_contact"])
@@ -84,7 +92,6 @@ def write_contacts_csv(contacts, path: Path) -> Path:
             w.writerow([f"{a['t_s'][i]:.6f}", f"{p[0]:.6f}", f"{p[1]:.6f}", f"{p[2]:.6f}",
                         f"{a['normal_impulse_Ns'][i]:.6g}", f"{a['approach_speed_mps'][i]:.6g}",
                         f"{a['slip_speed_mps'][i]:.6g}", a["surface"][i], int(a["new_contact"][i])])
-    os.replace(tmp, path)
     return path
 
 
@@ -209,25 +216,74 @@ def drop_summary(record) -> dict:
     }
 
 
-def write_drop(record, out_dir: Path) -> list[Path]:
-    """Write every file of one drop into `out_dir` (created); each file is written atomically."""
+def check_drop_folder(out_dir: Path) -> None:
+    """Refuse an output folder that `write_drop` would not replace: one holding anything but an earlier drop's files.
+
+    Raises:
+        DropFolderError: a file where the folder should be, or a folder with other contents (named).
+    """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    fps = record.scenario.wrist_camera.fps
-    if record.wrist_frames is not None:
-        files.append(write_video(record.wrist_frames, fps, out / "wrist.mp4"))
-    if record.ceiling_frames is not None:
-        files.append(write_video(record.ceiling_frames, record.scenario.ceiling_camera.fps, out / "ceiling.mp4"))
-    if record.audio is not None:
-        files.append(write_wav(record.audio.samples, record.audio.sample_rate, out / "audio.wav"))
-    files.append(write_trajectory_csv(record.t_s, record.position_m, out / "trajectory.csv"))
-    files.append(write_contacts_csv(record.contacts, out / "contacts.csv"))
-    files.append(plot_path(record, out / "path.png"))
-    files.append(plot_overview(record, out / "overview.png"))
-    summary = out / "summary.json"
-    tmp = _atomic_path(summary)
-    tmp.write_text(json.dumps(drop_summary(record), indent=2))
-    os.replace(tmp, summary)
-    files.append(summary)
-    return files
+    if out.exists() and not out.is_dir():
+        raise DropFolderError(f"{out}: is a file; give a folder for the drop's files")
+    if not out.is_dir():
+        return
+    others = sorted(p.name for p in out.iterdir() if p.name not in DROP_FILES and not is_temp_name(p.name))
+    if others or (any(out.iterdir()) and not (out / "summary.json").is_file()):
+        what = ", ".join(others[:4]) or "drop files without a summary.json"
+        raise DropFolderError(f"{out}: holds other files ({what}); give a new or empty folder, or an earlier drop's "
+                              "folder (which is replaced)")
+
+
+def write_drop(record, out_dir: Path) -> list[Path]:
+    """Write every file of one drop into `out_dir`, replacing an earlier drop there (`check_drop_folder`).
+
+    The files go into a hidden sibling folder first, which then takes the folder's place: on any failure the
+    earlier folder is left as it was and the new one removed.
+
+    Returns:
+        The files written, at their final paths.
+    """
+    out = Path(out_dir)
+    check_drop_folder(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    new = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        os.chmod(new, 0o777 & ~UMASK)                 # mkdtemp makes it private; a folder's mode under the umask
+        names = []
+        fps = record.scenario.wrist_camera.fps
+        if record.wrist_frames is not None:
+            names.append(write_video(record.wrist_frames, fps, new / "wrist.mp4").name)
+        if record.ceiling_frames is not None:
+            names.append(write_video(record.ceiling_frames, record.scenario.ceiling_camera.fps,
+                                     new / "ceiling.mp4").name)
+        if record.audio is not None:
+            names.append(write_wav(record.audio.samples, record.audio.sample_rate, new / "audio.wav").name)
+        names.append(write_trajectory_csv(record.t_s, record.position_m, new / "trajectory.csv").name)
+        names.append(write_contacts_csv(record.contacts, new / "contacts.csv").name)
+        names.append(plot_path(record, new / "path.png").name)
+        names.append(plot_overview(record, new / "overview.png").name)
+        with atomic_output(new / "summary.json") as tmp:
+            tmp.write_text(json.dumps(drop_summary(record), indent=2))
+        names.append("summary.json")
+        _swap_in(new, out)
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
+    return [out / n for n in names]
+
+
+def _swap_in(new: Path, out: Path) -> None:
+    """Put folder `new` at `out`, deleting what was there only once `new` is in place (else it is put back)."""
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        os.replace(out, old / out.name)
+    try:
+        os.replace(new, out)
+    except BaseException:
+        if old is not None:
+            os.replace(old / out.name, out)
+            old.rmdir()
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

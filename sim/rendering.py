@@ -33,6 +33,28 @@ STATE_TOLERANCE = 1e-5
 """Largest change of any scene-state entry (rad or m) for which a cached background is reused."""
 
 
+def render_rgbd(camera: PinholeCamera, client, near_m: float = 0.01, far_m: float = 10.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Render through `camera` with PyBullet's software renderer on `client` (a BulletClient).
+
+    Returns:
+        rgb: (H, W, 3) uint8. depth: (H, W) float32 OpenGL depth-buffer values in [0, 1] (1 = nothing drawn);
+        comparable between renders with the same camera, near and far.
+    """
+    k = camera.intrinsics
+    _, _, rgba, depth, _ = client.getCameraImage(
+        k.width, k.height, viewMatrix=camera.view_matrix_gl(),
+        projectionMatrix=camera.projection_matrix_gl(near_m, far_m), shadow=0, renderer=pb.ER_TINY_RENDERER,
+        flags=pb.ER_NO_SEGMENTATION_MASK)
+    img = np.asarray(rgba, dtype=np.uint8).reshape(k.height, k.width, 4)
+    return np.ascontiguousarray(img[:, :, :3]), np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
+
+
+def render(camera: PinholeCamera, client, near_m: float = 0.01, far_m: float = 10.0) -> np.ndarray:
+    """An RGB image (H, W, 3) uint8 of everything visible in `client` through `camera` (a full render)."""
+    return render_rgbd(camera, client, near_m, far_m)[0]
+
+
 class CompositingRenderer:
     """Renders `scene_client` + one moving object through posed pinhole cameras.
 
@@ -75,7 +97,7 @@ class CompositingRenderer:
                     state.size == 0 or np.max(np.abs(cached_state - state)) <= STATE_TOLERANCE):
                 self._backgrounds.move_to_end(entry)
                 return rgb, depth
-        rgb, depth = camera.render_rgbd(self.scene_client)
+        rgb, depth = render_rgbd(camera, self.scene_client)
         rgb.flags.writeable = False  # shared by every frame that does not show the object
         depth.flags.writeable = False
         self.background_renders += 1
@@ -97,7 +119,7 @@ class CompositingRenderer:
         bg_rgb, bg_depth = self.background(camera, scene_state)
         self.overlay_client.resetBasePositionAndOrientation(self.overlay_body, list(map(float, object_position_m)),
                                                             list(map(float, object_quaternion_xyzw)))
-        obj_rgb, obj_depth = camera.render_rgbd(self.overlay_client)
+        obj_rgb, obj_depth = render_rgbd(camera, self.overlay_client)
         in_front = obj_depth < bg_depth
         if not in_front.any():
             return bg_rgb

@@ -12,10 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import yaml
-
 from rig.charuco import MarkerConfig
-from rig.config import bounded, from_mapping, to_mapping
+from rig.config import bounded, from_mapping, read_yaml_mapping, to_mapping
 from rig.errors import ConfigError
 from rig.mic_array import MicArrayConfig
 from robots.description import available_descriptions
@@ -288,9 +286,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario YAML file (or a bundled scenario by name)."""
     path = resolve_scenario_path(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: not valid YAML ({exc})") from None
+        data = read_yaml_mapping(path, "scenario")
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
     try:
         return from_mapping(Scenario, data)
     except ConfigError as exc:

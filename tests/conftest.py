@@ -16,7 +16,7 @@ TINY_SEED = 70000
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """Path of a complete 10-drop cube_30cm dataset (seeds from 70000), generated once per session."""
-    from perception.dataset import generate
+    from datagen.generate import generate
 
     out = tmp_path_factory.mktemp("tiny") / "tiny"
     res = generate("cube_30cm", TINY_COUNT, TINY_SEED, out, workers=1, progress=False, log=lambda msg: None)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.acoustic_localisation import (PAIRS, ImpactSet, LocalisationError, LocaliserConfig, azimuth_to,
-                                              detect_onsets, expected_delays, localise_impacts, pair_delays,
-                                              plane_wave_bearing, wrap_angle)
+from perception.audio.localisation import (PAIRS, ImpactSet, LocalisationError, LocaliserConfig, azimuth_to,
+                                           detect_onsets, expected_delays, localise_impacts, pair_delays,
+                                           plane_wave_bearing, wrap_angle)
 from rig.mic_array import mic_positions_from_mapping
 
 FS = 48000

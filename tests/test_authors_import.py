@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.io import wavfile
 
-from perception.authors_import import import_authors, load_calibration_file
-from perception.dataset_format import DatasetError, open_dataset
-from perception.observation import Calibration, ObservationDataset, ObservationError
+from perception.data.authors_import import import_authors, load_calibration_file
+from perception.data.format import DatasetError, open_dataset
+from perception.data.observation import Calibration, ObservationDataset, ObservationError
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from rig.mic_array import mic_positions_from_mapping
 

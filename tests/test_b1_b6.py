@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.audio_features import detect_bounce_peaks
-from perception.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
+from perception.audio.features import detect_bounce_peaks
+from perception.data.observation import Calibration, Observation, ObservationDataset, ObservationError
+from perception.learning.checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
 from perception.models import MODELS, load_all
 from perception.models.b1 import B1
-from perception.observation import Calibration, Observation, ObservationDataset, ObservationError
-from perception.track_features import end_velocity, n_real_points
+from perception.vision.track_features import end_velocity, n_real_points
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 FS = 48000

@@ -6,14 +6,15 @@ import pybullet as pb
 import pytest
 from pybullet_utils import bullet_client
 
-from perception.calibration import (TablePlaneMapping, apply_homography, calibrate_from_detections,
-                                    calibrate_table_plane, detect_charuco_corners)
+from perception.vision.calibration import (TablePlaneMapping, apply_homography, calibrate_from_detections,
+                                           calibrate_table_plane, detect_charuco_corners)
 from perception.errors import CalibrationError
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from rig.charuco import MarkerConfig, calibration_still_intrinsics
 from rig.config import from_mapping
 from rig.errors import ConfigError
 from sim.markers import add_charuco_boards
+from sim.rendering import render
 
 WRIST_640 = PinholeCamera(Intrinsics(640, 480, 653.7, 653.7, 319.5, 239.5), look_down_pose([0.5, 0.056, 0.43]))
 CEILING_640 = PinholeCamera(Intrinsics.from_hfov(640, 480, 2.0 * np.arctan(0.8 / 1.5)), look_down_pose([0.5, 0.0, 1.5]))
@@ -52,7 +53,7 @@ def test_plates_render_upright_unmirrored_where_placed(world):
     ids = np.concatenate([p.marker_ids for p in placements])
     assert len(np.unique(ids)) == len(ids) == 4 * CONFIG.markers_per_board  # every board its own markers
     for camera in (WRIST_640, at(CEILING_640, 1280, 960)):
-        det = detect_charuco_corners(camera.render(client), CONFIG)
+        det = detect_charuco_corners(render(camera, client), CONFIG)
         assert len(det) == 4 * CONFIG.corners_per_board and det.boards == (0, 1, 2, 3)
         by_id = {int(i): p.corners_world[k] for p in placements for k, i in enumerate(p.corner_ids)}
         truth = camera.project(np.array([by_id[int(i)] for i in det.ids]))
@@ -78,7 +79,7 @@ def test_mapping_matches_camera_models_from_high_res_stills(world):
     """Stills: wrist 640x480 (native), ceiling 1280x960; checked at both tracking resolutions."""
     client, _ = world
     wrist, ceiling = WRIST_640, at(CEILING_640, 1280, 960)
-    mapping = calibrate_table_plane(wrist.render(client), ceiling.render(client), CONFIG)
+    mapping = calibrate_table_plane(render(wrist, client), render(ceiling, client), CONFIG)
     assert mapping.n_corners == 4 * CONFIG.corners_per_board
     assert mapping.rms_px < 1.0
     for size in ((640, 480), (320, 240)):
@@ -89,7 +90,7 @@ def test_mapping_matches_camera_models_from_high_res_stills(world):
 def test_fitting_from_detections_equals_calibrating_from_the_images(world):
     """The dataset generator detects the corners once (it stores the counts) and fits from those detections."""
     client, _ = world
-    w_img, c_img = WRIST_640.render(client), at(CEILING_640, 1280, 960).render(client)
+    w_img, c_img = render(WRIST_640, client), render(at(CEILING_640, 1280, 960), client)
     direct = calibrate_table_plane(w_img, c_img, CONFIG)
     fitted = calibrate_from_detections(detect_charuco_corners(w_img, CONFIG), detect_charuco_corners(c_img, CONFIG))
     assert fitted.to_dict() == direct.to_dict()
@@ -99,14 +100,14 @@ def test_mapping_from_video_resolution_frames(world):
     """Rendered frames are sharp enough to calibrate from a 320x240 wrist and a 640x480 ceiling frame directly."""
     client, _ = world
     wrist, ceiling = at(WRIST_640, 320, 240), CEILING_640
-    mapping = calibrate_table_plane(wrist.render(client), ceiling.render(client), CONFIG, method="least_squares")
+    mapping = calibrate_table_plane(render(wrist, client), render(ceiling, client), CONFIG, method="least_squares")
     assert mapping.n_corners >= 4
     assert true_error_grid(mapping, wrist, ceiling).max() <= 2.0
 
 
 def test_too_few_common_corners_names_the_counts(world):
     client, _ = world
-    wrist_img = WRIST_640.render(client)
+    wrist_img = render(WRIST_640, client)
     blank = np.full((480, 640, 3), 200, np.uint8)
     with pytest.raises(CalibrationError, match=r"found 0 ChArUco corners common.*24 corners.*wrist.*0 corners"):
         calibrate_table_plane(wrist_img, blank, CONFIG)
@@ -133,7 +134,7 @@ def test_rescale_and_serialisation_round_trip():
 def test_rescaled_matches_rendering_at_the_other_resolution(world):
     """A 640x480 calibration rescaled to 320x240 agrees with the true 320x240 camera models."""
     client, _ = world
-    m = calibrate_table_plane(WRIST_640.render(client), CEILING_640.render(client), CONFIG)
+    m = calibrate_table_plane(render(WRIST_640, client), render(CEILING_640, client), CONFIG)
     err = true_error_grid(m.rescaled((320, 240), (320, 240)), at(WRIST_640, 320, 240), at(CEILING_640, 320, 240))
     assert err.max() <= 1.0
 

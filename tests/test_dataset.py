@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import datagen.generate as dataset_generate
+from datagen.generate import GenerationConflict, GenerationInterrupted, generate
+import perception.data.format as dataset_format
+from perception.data.format import DROP_KEYS, drop_filename, write_drop_file
 import perception.dataset as dataset_cli
-import perception.dataset_format as dataset_format
-import perception.dataset_generate as dataset_generate
-from perception.dataset import (FORMAT_VERSION, DatasetError, GenerationConflict, GenerationInterrupted,
-                                array_checksum, generate, make_split, open_dataset, read_drop_file)
-from perception.dataset_format import DROP_KEYS, drop_filename, write_drop_file
+from perception.dataset import FORMAT_VERSION, DatasetError, array_checksum, make_split, open_dataset, read_drop_file
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNT = 6
@@ -234,7 +234,7 @@ def test_a_write_error_propagates_and_leaves_no_rejection_record(small, tmp_path
 
 
 def test_every_exclusion_reason_has_a_priority():
-    from perception.trajectory import EXCLUSION_REASONS
+    from perception.vision.trajectory import EXCLUSION_REASONS
 
     assert set(EXCLUSION_REASONS) <= set(dataset_generate.REASON_PRIORITY)
     assert dataset_generate.primary_reason(("lost_by_ceiling_camera", "left_table")) == "left_table"
@@ -517,19 +517,21 @@ def test_cli_stats_creates_output_folders_and_reports_unwritable_paths(small, tm
     capsys.readouterr()
     assert dataset_cli.main(["stats", str(small), "--json", str(tmp_path / "file" / "x.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: I/O error") and "file" in err[0]
+    bad = tmp_path / "file" / "x.json"
+    assert len(err) == 1 and err[0] == f"error: --json {bad}: {tmp_path / 'file'} is a file, not a folder"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "file"]          # refused before any work
 
 
 @pytest.mark.parametrize("exc, code, words", [
     (KeyboardInterrupt(), 130, "interrupted; the files written so far are complete"),
     (OSError(errno.ENOSPC, "No space left on device", "/data/S/drops/.drop_000007.npz.x.tmp"), 2,
-     "No space left on device: /data/S/drops/.drop_000007.npz.x.tmp"),
+     "No space left on device: /data/S/drops; the files"),
     (DatasetError("a worker process died (...)"), 1, "a worker process died")])
 def test_cli_generate_errors_are_one_line_with_their_exit_code(tmp_path, monkeypatch, capsys, exc, code, words):
     def fail(*args, **kwargs):
         raise exc
 
-    monkeypatch.setattr(dataset_cli, "generate", fail)
+    monkeypatch.setattr(dataset_generate, "generate", fail)
     assert dataset_cli.main(["generate", "--scenario", SCENARIO, "--count", "3", "--out", str(tmp_path / "x")]) == code
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
@@ -538,7 +540,7 @@ def test_cli_generate_errors_are_one_line_with_their_exit_code(tmp_path, monkeyp
 
 # --- stats --------------------------------------------------------------------------------------------------------
 def test_stats_summary_and_figure(small, tmp_path):
-    from perception.dataset_stats import run_stats
+    from perception.data.stats import run_stats
 
     png = tmp_path / "fig4.png"
     lines = []
@@ -556,9 +558,9 @@ def test_stats_summary_and_figure(small, tmp_path):
 def test_torch_dataset_shapes_normalisation_and_cache(small, tmp_path):
     import torch
 
-    from perception.audio_features import AudioFeatureConfig
-    from perception.torch_dataset import DropTorchDataset
-    from perception.trajectory import TrackNormalizer, from_relative
+    from perception.audio.features import AudioFeatureConfig
+    from perception.data.torch_dataset import DropTorchDataset
+    from perception.vision.trajectory import TrackNormalizer, from_relative
 
     cache = tmp_path / "cache"
     cfg = AudioFeatureConfig.cheap()
@@ -597,7 +599,7 @@ def test_torch_dataset_shapes_normalisation_and_cache(small, tmp_path):
 
 
 def test_torch_dataset_paper_features_default(small, tmp_path):
-    from perception.torch_dataset import DropTorchDataset
+    from perception.data.torch_dataset import DropTorchDataset
 
     td = DropTorchDataset(small, split="test", cache_dir=tmp_path / "cache")
     item = td[0]
@@ -606,8 +608,8 @@ def test_torch_dataset_paper_features_default(small, tmp_path):
 
 
 def test_feature_cache_is_keyed_by_the_drop_files_checksum(small, tmp_path):
-    from perception.audio_features import AudioFeatureConfig, audio_features
-    from perception.torch_dataset import DropTorchDataset
+    from perception.audio.features import AudioFeatureConfig, audio_features
+    from perception.data.torch_dataset import DropTorchDataset
 
     folder = _copy(small, tmp_path)
     cache = tmp_path / "shared_cache"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from perception.audio_features import (AudioFeatureConfig, PeakPickerConfig, audio_features, config_hash,
+from perception.audio.features import (AudioFeatureConfig, PeakPickerConfig, audio_features, config_hash,
                                        detect_bounce_peaks)
 
 FS = 48000

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from perception import evaluate
-from perception.checkpoint import save_checkpoint
-from perception.metrics import displacement_error_cm
+from perception.data.observation import ObservationDataset
+from perception.learning.checkpoint import save_checkpoint
+from perception.learning.metrics import displacement_error_cm
 from perception.models.b1 import B1
-from perception.observation import ObservationDataset
 
 ENTRY_KEYS = ["task_success_rate", "task_success_by_height", "tde_cm_mean", "tde_cm_std", "tde_cm_median",
               "p_value_vs_multimodal", "n"]

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.feature_cache import FeatureCache, FeatureCacheError, cached_features, config_digest
-from perception.observation import ObservationDataset
+from perception.data.feature_cache import FeatureCache, FeatureCacheError, cached_features, config_digest
+from perception.data.observation import ObservationDataset
 
 CHECKSUM = "0123456789abcdef" * 4
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from perception.checkpoint import load_checkpoint, save_checkpoint
+from perception.data.observation import ObservationDataset
+from perception.learning.checkpoint import load_checkpoint, save_checkpoint
 from perception.models import b6
-from perception.observation import ObservationDataset
 
 
 def _synthetic_b6(rng, n=200):
@@ -66,7 +66,7 @@ def _run(*args):
 def tiny_checkpoints(tiny_dataset, tmp_path_factory):
     """A folder with a one-epoch multimodal model, a one-epoch B3 and a tiny B6, all trained on the tiny train split."""
     from perception.models.networks import B3Model, MultimodalModel
-    from perception.training import Recipe, TrainData, fit, reference_point
+    from perception.learning.training import Recipe, TrainData, fit, reference_point
 
     folder = tmp_path_factory.mktemp("ft_ckpts")
     ds = ObservationDataset(tiny_dataset, "train")
@@ -133,7 +133,7 @@ def test_one_b6_checkpoint_is_boosted_on_and_written(tiny_dataset, tiny_checkpoi
 @pytest.fixture(scope="module")
 def heldout_dataset(tmp_path_factory):
     """Four more cube_30cm drops, from seeds the tiny dataset does not have."""
-    from perception.dataset import generate
+    from datagen.generate import generate
 
     out = tmp_path_factory.mktemp("heldout") / "heldout"
     assert generate("cube_30cm", 4, 71000, out, workers=1, progress=False, log=lambda msg: None).accepted == 4

@@ -4,7 +4,7 @@ and the feature caches stay valid: the impacts' onsets, peaks and levels identic
 energies within rounding; the GCC-PHAT frames within float32 rounding (crop start and levels identical).
 
 The references below filter the whole 7-channel clip with scipy's sosfiltfilt / sosfilt and follow the features'
-definitions step by step (perception.acoustic_localisation, perception.gcc_features module docstrings)."""
+definitions step by step (perception.audio.localisation, perception.audio.gcc module docstrings)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,10 +15,10 @@ import scipy.fft
 from scipy import signal
 from scipy.ndimage import uniform_filter1d
 
-from perception.acoustic_localisation import PAIRS, LocaliserConfig, localise_impacts
-from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
-from perception.gcc_features import GccConfig, gcc_features, onset_sample
-from perception.highpass import HighpassedClip
+from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.gcc import GccConfig, gcc_features, onset_sample
+from perception.audio.highpass import HighpassedClip
+from perception.audio.localisation import PAIRS, LocaliserConfig, localise_impacts
 
 FS = 48000
 DATA_S = Path(__file__).resolve().parents[1] / "data" / "S"
@@ -168,7 +168,7 @@ CLIPS = {
 
 
 def _recorded(n: int = 3):
-    from perception.observation import ObservationDataset
+    from perception.data.observation import ObservationDataset
 
     ds = ObservationDataset(DATA_S, "test")
     return [ds.observation(i).audio for i in range(min(n, len(ds)))]

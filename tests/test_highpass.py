@@ -1,4 +1,5 @@
-"""perception.highpass: the shared high-pass gives the whole-clip filters' samples (its compiled loops against scipy's:
+"""perception.audio.highpass: the shared high-pass gives the whole-clip filters' samples (its compiled loops against
+scipy's:
 the same recurrence, equal to rounding; windowed: within rounding), wherever the windows lie and however they are
 reused."""
 from __future__ import annotations
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from perception.highpass import HighpassedClip, highpass_sos, settle_samples, sosfilt, zero_phase
+from perception.audio.highpass import HighpassedClip, highpass_sos, settle_samples, sosfilt, zero_phase
 from tests.tolerances import assert_within_rounding, summation_bound
 
 FS = 48000.0

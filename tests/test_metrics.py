@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.metrics import (MetricError, displacement_error_cm, footprint_m, paired_p_value, release_yaw_rad,
-                                report_heights, task_success, task_success_by_height, viewing_camera)
-from perception.observation import Calibration
+from perception.learning.metrics import (MetricError, displacement_error_cm, footprint_m, paired_p_value,
+                                         release_yaw_rad, report_heights, task_success, task_success_by_height,
+                                         viewing_camera)
+from perception.data.observation import Calibration
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 W, H, HFOV = 320, 240, np.radians(52.0)

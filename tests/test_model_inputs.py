@@ -3,7 +3,8 @@ model-input types refuse bad shapes and non-finite values with messages that nam
 
 Every registered model is checked (`perception.models.load_all()`): a model is built from its shipped checkpoint
 (`checkpoints/<name>.pt`) when there is one, else by its module's `fit(train, val, config="tiny", seed=0, log=...)`
-on the tiny dataset's train split (B6), else, for the networks, by one seeded epoch of `perception.training.fit`, else
+on the tiny dataset's train split (B6), else, for the networks, by one seeded epoch of
+`perception.learning.training.fit`, else
 from its class with no arguments (models without training, e.g. B1).
 """
 from __future__ import annotations
@@ -15,10 +16,10 @@ import sys
 import numpy as np
 import pytest
 
-from perception.checkpoint import checkpoints_dir, load_checkpoint
-from perception.dataset_format import DROPS_DIR, read_drop_file, write_drop_file
+from perception.data.format import DROPS_DIR, read_drop_file, write_drop_file
+from perception.learning.checkpoint import checkpoints_dir, load_checkpoint
 from perception.models import load_all
-from perception.observation import (TRUTH_FIELDS, Calibration, Observation, ObservationDataset, ObservationError)
+from perception.data.observation import (TRUTH_FIELDS, Calibration, Observation, ObservationDataset, ObservationError)
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 
@@ -67,7 +68,7 @@ def _build(name: str, cls, train, val):
     if NetworkModel is not None and issubclass(cls, NetworkModel):   # the networks: one seeded epoch
         import torch
 
-        from perception.training import Recipe, TrainData, fit as fit_net, reference_point
+        from perception.learning.training import Recipe, TrainData, fit as fit_net, reference_point
 
         torch.manual_seed(0)
         model = cls(ref_xy=reference_point(train.observed_px(), train.calibration))

@@ -9,15 +9,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.acoustic_localisation import localise_impacts
+from perception.audio.localisation import localise_impacts
+from perception.data.observation import Observation, ObservationDataset, ObservationError
 from perception.errors import PREDICTION_FAILURES, PredictionError
-from perception.models.base import MIN_AUDIO_SAMPLES
 from perception.models.b6 import FEATURE_NAMES, design_matrix, drop_features, impact_array
+from perception.models.base import MIN_AUDIO_SAMPLES
 from perception.models.networks import LocalisationInput
-from perception.observation import Observation, ObservationDataset, ObservationError
 from perception.predictor import Predictor
-from perception.track_features import n_real_points
-from perception.trajectory import observed_trajectory
+from perception.vision.track_features import n_real_points
+from perception.vision.trajectory import observed_trajectory
 
 SHIPPED = ("b1", "b2", "b3", "b4", "b5", "b6", "multimodal")
 FS = 48000

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import torch
 
-from perception.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
-from perception.gcc_features import PAIRS, GccConfig, gcc_features
+from perception.audio.gcc import PAIRS, GccConfig, gcc_features
+from perception.data.observation import Observation, ObservationDataset, ObservationError
+from perception.learning.checkpoint import CheckpointError, load_checkpoint, read_checkpoint, save_checkpoint
+from perception.learning.training import Recipe, TrainData, end_errors_cm, fit, reference_point
 from perception.models import nets
 from perception.models.networks import NETWORK_MODELS, MultimodalModel
-from perception.observation import Observation, ObservationDataset, ObservationError
 from perception.predictor import Predictor
-from perception.training import Recipe, TrainData, end_errors_cm, fit, reference_point
 from tests.tolerances import assert_within_rounding, summation_bound
 
 FS = 48000
@@ -60,7 +60,7 @@ def test_steered_response_peaks_at_the_source_azimuth():
     from sim.audio.config import MicArrayConfig
     from rig.mic_array import mic_positions_m
 
-    from perception.gcc_features import srp_matrix
+    from perception.audio.gcc import srp_matrix
     from perception.models.inputs import SRP_AZIMUTHS_RAD
 
     for yaw_deg in (0.0, 40.0):

@@ -81,7 +81,7 @@ def test_leaning_grasps_reach_the_unreachable_drops():
     sc = load_scenario("unreachable")
     sc = dataclasses.replace(sc, recovery=dataclasses.replace(sc.recovery, max_tilt_deg=60.0))
     with TrialRunner(sc, load_predictor("search-only")) as runner:
-        for seed in CI[:3]:
+        for seed in (CI[0], CI[2], CI[3]):      # CI[1] ends 0.721 m out, where a top-down grasp still reaches
             r = runner.run(seed)
             _assert_safe(r)
             assert r.outcome == "grasped", f"seed {seed}: {r.reason} {r.extra['message']}"

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from recovery.drop_observation import ObservationUnavailable, observe_drop, pcm_round_trip
 from recovery.errors import TargetUnreachable
 from recovery.events import EventError, EventLog
 from recovery.grasp import candidate_yaws, edge_yaw_rad
 from recovery.moves import Kinematics
-from recovery.observation import ObservationUnavailable, observe_drop, pcm_round_trip
 from recovery.prediction import SEARCH_ONLY, PredictorUnavailable, SearchOnlyPredictor, load_predictor
 from recovery.reachability import (BASE_KEEPOUT, OFF_TABLE, OUT_OF_REACH, check_spot, grasp_height_m, require_spot,
                                    table_edge_distance_m)
@@ -164,7 +164,7 @@ def test_edge_yaw_from_the_image_matches_a_rendered_square(yaw_deg, camera_yaw_d
     straight or leaned away from the base (where a looking-down reading of the image axes would be wrong)."""
     import cv2
 
-    from perception.tracking import ColorTracker
+    from perception.vision.tracking import ColorTracker
     from recovery.context import Sighting
     from devices.arm import WristFrame
     from robots.kinematics import tilt_towards
@@ -196,7 +196,7 @@ def _frames(visible_until: int, n: int = 20) -> np.ndarray:
 
 
 def _calibration():
-    from perception.observation import Calibration
+    from perception.data.observation import Calibration
     from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
     return Calibration(PinholeCamera(Intrinsics(160, 120, 163.4, 163.4, 79.5, 59.5), look_down_pose([0.5, 0, 0.45])))

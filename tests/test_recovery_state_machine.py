@@ -12,10 +12,10 @@ import pytest
 
 from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, WristFrame
 from devices.envelope import SafetyEnvelope
+from recovery.drop_observation import DropObservation
 from recovery.episode import recover
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
-from recovery.observation import DropObservation
 from recovery.prediction import SearchOnlyPredictor
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from robots.description import load_robot_description
@@ -99,7 +99,7 @@ def _release_q(robot):
 def _episode(robot, object_xy, grasp_results=(True,), config=RecoveryConfig()):
     arm = FakeArm(robot, object_xy, _release_q(robot), grasp_results)
     cam = PinholeCamera(arm.intr, look_down_pose([0.5, 0.0, 0.45]))
-    from perception.observation import Calibration
+    from perception.data.observation import Calibration
 
     obs = DropObservation(np.full((90, 2), np.nan), np.arange(90) / 30.0, None, 48000, None, True, None, None,
                           Calibration(cam, object_rest_height_m=CUBE / 2), np.array([0.5, 0.0]))

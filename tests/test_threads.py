@@ -1,4 +1,4 @@
-"""perception.threads: a one-drop prediction runs with every numeric thread pool at one thread, and the process's
+"""perception.models.threads: a one-drop prediction runs with every numeric thread pool at one thread, and the process's
 settings are restored afterwards (also after an error)."""
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 import torch
 from threadpoolctl import threadpool_info
 
+from perception.data.observation import Calibration, Observation
 from perception.models.base import EndPointModel, Prediction
-from perception.observation import Calibration, Observation
-from perception.threads import single_threaded
+from perception.models.threads import single_threaded
 
 
 def _pool_threads() -> list[int]:

@@ -7,10 +7,11 @@ import pytest
 from pybullet_utils import bullet_client
 
 from perception.errors import TrackingError
-from perception.tracking import ColorTracker, silhouette_centroid, track_frames
+from perception.vision.tracking import ColorTracker, silhouette_centroid, track_frames
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 from rig.charuco import MarkerConfig
 from sim.markers import add_charuco_boards
+from sim.rendering import render
 
 CUBE_HALF_M = 0.015
 CUBE_RGBA = (0.8, 0.05, 0.05, 1.0)
@@ -90,7 +91,7 @@ def test_tracked_centre_matches_projected_silhouette(scene, name):
     errors, bias_explained = [], []
     for pos, euler in _poses(camera, 6, seed=sum(map(ord, name))):
         corners = scene.place(scene.cube, pos, euler)
-        uv = tracker.locate(camera.render(scene.client))
+        uv = tracker.locate(render(camera, scene.client))
         assert np.all(np.isfinite(uv)), f"{name}: cube at {pos} not found"
         truth = silhouette_centroid(camera, corners)
         centre = camera.project(np.array([pos]))[0]
@@ -108,7 +109,7 @@ def test_ceiling_view_tracks_projected_centre_directly(scene):
     camera = CAMERAS["ceiling_640"]
     for pos, euler in _poses(camera, 4, seed=7):
         scene.place(scene.cube, pos, euler)
-        uv = ColorTracker().locate(camera.render(scene.client))
+        uv = ColorTracker().locate(render(camera, scene.client))
         assert np.linalg.norm(uv - camera.project(np.array([pos]))[0]) <= 1.5
     scene.place(scene.cube, FAR_AWAY)
 
@@ -116,7 +117,7 @@ def test_ceiling_view_tracks_projected_centre_directly(scene):
 @pytest.mark.parametrize("name", ["wrist_320", "ceiling_320"])
 def test_empty_table_gives_no_detection(scene, name):
     scene.place(scene.cube, FAR_AWAY)
-    frame = CAMERAS[name].render(scene.client)
+    frame = render(CAMERAS[name], scene.client)
     tracker = ColorTracker()
     assert tracker.detect(frame) is None
     assert not tracker.mask(frame).any()
@@ -127,7 +128,7 @@ def test_out_of_view_is_missing(scene):
     camera = CAMERAS["wrist_320"]
     scene.place(scene.cube, (0.5, 0.3, CUBE_HALF_M))  # beyond the view's far y edge (0.21 m)
     assert not camera.in_view(np.array([[0.5, 0.3, 0.0]]))[0]
-    assert np.all(np.isnan(ColorTracker().locate(camera.render(scene.client))))
+    assert np.all(np.isnan(ColorTracker().locate(render(camera, scene.client))))
     scene.place(scene.cube, FAR_AWAY)
 
 
@@ -137,9 +138,9 @@ def test_hidden_under_another_body_is_missing(scene, name):
     pos = (0.55, 0.08, CUBE_HALF_M)
     scene.place(scene.cube, pos)
     tracker = ColorTracker()
-    assert np.all(np.isfinite(tracker.locate(camera.render(scene.client))))
+    assert np.all(np.isfinite(tracker.locate(render(camera, scene.client))))
     scene.place(scene.lid, (pos[0], pos[1], 0.06))
-    assert np.all(np.isnan(tracker.locate(camera.render(scene.client))))
+    assert np.all(np.isnan(tracker.locate(render(camera, scene.client))))
     scene.place(scene.lid, (60.0, 60.0, 0.0))
     scene.place(scene.cube, FAR_AWAY)
 
@@ -148,7 +149,7 @@ def test_partly_visible_at_border_is_missing_unless_allowed(scene):
     camera = CAMERAS["wrist_320"]
     edge_xy = camera.ray_plane(np.array([[camera.intrinsics.width - 0.5, 120.0]]), CUBE_HALF_M)[0, :2]
     scene.place(scene.cube, (edge_xy[0], edge_xy[1], CUBE_HALF_M))  # straddles the right image edge
-    frame = camera.render(scene.client)
+    frame = render(camera, scene.client)
     scene.place(scene.cube, FAR_AWAY)
     det = ColorTracker().detect(frame)
     assert det is not None and det.touches_border
@@ -163,7 +164,7 @@ def test_track_frames_marks_missing_rows(scene):
     frames = []
     for pos in [(0.45, 0.0, 0.1), FAR_AWAY, (0.55, 0.1, CUBE_HALF_M)]:
         scene.place(scene.cube, pos)
-        frames.append(camera.render(scene.client))
+        frames.append(render(camera, scene.client))
     scene.place(scene.cube, FAR_AWAY)
     track = track_frames(np.stack(frames))
     assert track.shape == (3, 2) and track.dtype == float

@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception import trajectory as tj
-from perception.calibration import TablePlaneMapping
 from perception.errors import TrajectoryError
+from perception.vision import trajectory as tj
+from perception.vision.calibration import TablePlaneMapping
 from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
 
 NAN = np.nan

@@ -5,9 +5,11 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from sim.drop import drop_seeds, simulate_drop
+from sim.drop import simulate_drop
 from sim.objects import cube_geometry, prism_geometry
+from sim.rendering import render
 from sim.scenario import load_scenario
+from sim.world import drop_seeds
 from sim.world import DropWorld
 
 
@@ -152,7 +154,7 @@ def test_composited_frames_equal_a_full_render(cube):
         world.client.createMultiBody(0, -1, vis, basePosition=st.position_m.tolist(),
                                      baseOrientation=st.quaternion_xyzw.tolist())
         for cam, img in zip(cams, composed):
-            full = cam.render(world.client)
+            full = render(cam, world.client)
             assert red(full).sum() > 5             # the object is in view
             differ = np.any(full != img, axis=2)
             assert differ.sum() <= 0.002 * differ.size
@@ -284,7 +286,7 @@ def _full_render(world, cam):
     body = world.client.createMultiBody(0, -1, vis, basePosition=st.position_m.tolist(),
                                         baseOrientation=st.quaternion_xyzw.tolist())
     try:
-        return cam.render(world.client)
+        return render(cam, world.client)
     finally:
         world.client.removeBody(body)
 

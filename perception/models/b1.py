@@ -7,7 +7,7 @@ and last peak in audio wave data", so a = -v / T and the position t seconds afte
     P(t) = P_f + v t + a t² / 2   (t <= T),   P(t) = P_f + v T / 2   (t > T, at rest).
 
 The 70 post points are P(k / fps), k = 1..70 (30 fps, the cameras' rate); the 65 observed points are kept as they are.
-T comes from `perception.audio_features.detect_bounce_peaks` on the observation's audio (the clip's own peaks:
+T comes from `perception.audio.features.detect_bounce_peaks` on the observation's audio (the clip's own peaks:
 never the drop file's truth fields); with one peak or none, T = 0 and the prediction stays at P_f.
 
 Configurations (`B1(...)` arguments; the registered default is the paper's):
@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.data.observation import Calibration, Observation, ObservationError
 from perception.models.base import EndPointModel, Prediction, register
-from perception.observation import Calibration, Observation, ObservationError
-from perception.track_features import end_velocity, n_real_points
-from perception.trajectory import POST_LEN
+from perception.vision.track_features import end_velocity, n_real_points
+from perception.vision.trajectory import POST_LEN
 
 SPACES = ("px", "table")
 

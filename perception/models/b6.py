@@ -2,8 +2,8 @@
 
 What it does with one drop (an `Observation` and the dataset's `Calibration`):
 
-1. **Impacts** (audio only, cached per drop with `perception.feature_cache` under the name `b6_impacts`):
-   `perception.acoustic_localisation.localise_impacts` finds the impact onsets and the GCC-PHAT delays of the 21
+1. **Impacts** (audio only, cached per drop with `perception.data.feature_cache` under the name `b6_impacts`):
+   `perception.audio.localisation.localise_impacts` finds the impact onsets and the GCC-PHAT delays of the 21
    microphone pairs in a few-ms window at each onset: a (24, 47) array per drop (`ImpactSet.to_array`).
 2. **Features** (`design_matrix`, a few ms per drop): the plane-wave bearing of every impact from its delays and the
    calibration's microphone positions (`Calibration.mic_positions_m`); track features on the table plane
@@ -43,15 +43,15 @@ from typing import Any, Callable
 
 import numpy as np
 
-from perception.acoustic_localisation import (SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
-                                              check_mic_positions, localise_impacts, near_field_range,
-                                              plane_wave_bearings, wrap_angle)
-from perception.highpass import HighpassedClip
+from perception.audio.localisation import (SPEED_OF_SOUND_MPS, ImpactSet, LocaliserConfig, azimuth_to,
+                                           check_mic_positions, localise_impacts, near_field_range,
+                                           plane_wave_bearings, wrap_angle)
+from perception.audio.highpass import HighpassedClip
+from perception.data.observation import Calibration, Observation, ObservationError
 from perception.models.base import EndPointModel, Prediction, register
-from perception.observation import Calibration, Observation, ObservationError
-from perception.threads import thread_pools
-from perception.track_features import end_velocity, n_real_points
-from perception.trajectory import POST_LEN
+from perception.models.threads import thread_pools
+from perception.vision.track_features import end_velocity, n_real_points
+from perception.vision.trajectory import POST_LEN
 
 IMPACT_FEATURES_NAME = "b6_impacts"
 IMPACT_FEATURES_VERSION = 1
@@ -142,14 +142,14 @@ def impact_cache_config(localiser: LocaliserConfig) -> dict:
 def impact_array(observation: Observation, localiser: LocaliserConfig, clip: HighpassedClip | None = None
                  ) -> np.ndarray:
     """(max_impacts, 47) impact array of one observation's audio (`ImpactSet.to_array`). `clip`: the audio's
-    `perception.highpass.HighpassedClip` when other features of the drop share its filtered signals, or None."""
+    `perception.audio.highpass.HighpassedClip` when other features of the drop share its filtered signals, or None."""
     impacts = localise_impacts(observation.audio, observation.sample_rate, localiser, clip)
     return impacts.to_array(localiser.max_impacts)
 
 
 def dataset_impacts(ds, localiser: LocaliserConfig, progress: bool = True, cache_dir=None) -> np.ndarray:
     """(n, max_impacts, 47) impact arrays of every drop of an `ObservationDataset`, through the feature cache."""
-    from perception.feature_cache import cached_features
+    from perception.data.feature_cache import cached_features
 
     return cached_features(ds, IMPACT_FEATURES_NAME, impact_cache_config(localiser),
                            lambda obs: impact_array(obs, localiser), progress=progress, cache_dir=cache_dir)
@@ -602,19 +602,19 @@ def continue_boosting(model: B6, X: np.ndarray, last_xy: np.ndarray, direction: 
 def main(argv: list[str] | None = None) -> int:
     """`python -m perception.models.b6 search --data DIR [--candidates N] [--json FILE]`: the hyper-parameter search
     on a dataset's train split (5-fold CV), printing every result and the best."""
-    import argparse
     import json
     import sys
 
-    from perception.dataset_format import DatasetError
-    from perception.observation import ObservationDataset
+    from perception.data.format import DatasetError
+    from perception.data.observation import ObservationDataset
+    from rig.cli import Parser, description_of, positive_int
 
-    p = argparse.ArgumentParser(prog="python -m perception.models.b6", description=main.__doc__)
-    p.add_argument("command", choices=["search"])
-    p.add_argument("--data", required=True, help="dataset folder (its train split is searched)")
-    p.add_argument("--candidates", type=int, default=16)
-    p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p = Parser(prog="python -m perception.models.b6", description=description_of(main.__doc__))
+    p.add_argument("command", choices=["search"], help="search: the hyper-parameter search")
+    p.add_argument("--data", required=True, help="dataset folder (its train split is searched; required)")
+    p.add_argument("--candidates", type=positive_int, default=16, help="parameter sets tried")
+    p.add_argument("--folds", type=positive_int, default=5, help="cross-validation folds")
+    p.add_argument("--seed", type=int, default=0, help="seed of the folds and the draws")
     p.add_argument("--json", default=None, help="write the results here")
     args = p.parse_args(argv)
     try:

@@ -1,6 +1,7 @@
 """The interface every end-location model implements, its prediction type and the model registry.
 
-A model maps what a robot has when the object leaves its view (`perception.observation.Observation`) and the setup's
+A model maps what a robot has when the object leaves its view (`perception.data.observation.Observation`) and the
+setup's
 `Calibration` to a `Prediction`: the 135-point complete trajectory in wrist px and the end location on the table in
 world metres. Models never see a `Truth`.
 
@@ -10,7 +11,7 @@ point): `predict_batch` returns one `Prediction` per drop, or raises `perception
 live in the concrete `predict_batch`, so no model can skip them; models implement `_predict_batch`.
 
 Registry: `MODELS` maps a model name ('b1' ... 'b6', 'multimodal') to its class; `register` adds one. Checkpoints
-(`perception.checkpoint`) store a model's name and `state()`, and `MODELS[name].from_state(state)` rebuilds it.
+(`perception.learning.checkpoint`) store a model's name and `state()`, and `MODELS[name].from_state(state)` rebuilds it.
 """
 from __future__ import annotations
 
@@ -20,10 +21,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from perception.data.observation import Calibration, Observation, ObservationError
 from perception.errors import PredictionError
-from perception.observation import Calibration, Observation, ObservationError
-from perception.threads import single_threaded
-from perception.trajectory import OBSERVED_LEN
+from perception.models.threads import single_threaded
+from perception.vision.trajectory import OBSERVED_LEN
 
 COMPLETE_LEN = 135
 MIN_AUDIO_SAMPLES = 64
@@ -75,13 +76,14 @@ class EndPointModel(abc.ABC):
         observations = list(observations)
         for i, obs in enumerate(observations):
             if not isinstance(obs, Observation):
-                raise ObservationError(f"drop {i}: expected a perception.observation.Observation, got "
+                raise ObservationError(f"drop {i}: expected a perception.data.observation.Observation, got "
                                        f"{type(obs).__name__}")
             if self.uses_audio and obs.audio.shape[1] < MIN_AUDIO_SAMPLES:
                 raise PredictionError(f"drop {i}: {obs.audio.shape[1]} audio samples; {self.name} needs at least "
                                       f"{MIN_AUDIO_SAMPLES}", "audio_too_short")
         if not isinstance(calibration, Calibration):
-            raise ObservationError(f"expected a perception.observation.Calibration, got {type(calibration).__name__}")
+            raise ObservationError(f"expected a perception.data.observation.Calibration, got "
+                                   f"{type(calibration).__name__}")
         if not observations:
             return []
         predictions = self._predict_batch(observations, calibration)
@@ -95,7 +97,7 @@ class EndPointModel(abc.ABC):
         """Predictions for a non-empty list of checked Observations of one setup, in order."""
 
     def predict(self, observation: Observation, calibration: Calibration) -> Prediction:
-        """The prediction for one drop (the robot's case), computed on one thread (`perception.threads`: a single
+        """The prediction for one drop (the robot's case), computed on one thread (`perception.models.threads`: a single
         drop's work is too small to gain from more; on two cores two threads make it slower)."""
         with single_threaded():
             return self.predict_batch([observation], calibration)[0]

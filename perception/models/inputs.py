@@ -7,7 +7,7 @@ mean first observed point of its training set: where the arm releases) or to the
 
 - `track_features`: (B, 65, 7) = [(xy - ref) / s, (xy - xy_last) / s, direction and distance from the microphone
   array] per observed point.
-- `gcc_input`: (T, D) GCC-PHAT frames of one clip (`perception.gcc_features`); `srp_frames` adds their steered
+- `gcc_input`: (T, D) GCC-PHAT frames of one clip (`perception.audio.gcc`); `srp_frames` adds their steered
   response power over 120 azimuths (3° apart) around the array, a fixed linear map built from the calibrated
   microphone positions: the bearing of each impact, read directly.
 - `waveform_input`: (S, 7) the onset-aligned clip at 16 kHz for B2 (the paper's T x 7 image), float16.
@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.gcc_features import GccConfig, gcc_features, onset_sample, srp_matrix
-from perception.highpass import HighpassedClip
-from perception.observation import Calibration, Observation, ObservationError
+from perception.audio.gcc import GccConfig, gcc_features, onset_sample, srp_matrix
+from perception.audio.highpass import HighpassedClip
+from perception.data.observation import Calibration, Observation, ObservationError
 
 XY_SCALE_M = 0.1
 OBS = 65

@@ -2,7 +2,7 @@
 
 Shapes: B = batch, T = audio frames, 65 observed points, 70 post points, 135 = 65 + 70.
 
-- `GccAudioEncoder`: the default audio branch over GCC-PHAT frames (perception.gcc_features): a per-frame projection
+- `GccAudioEncoder`: the default audio branch over GCC-PHAT frames (perception.audio.gcc): a per-frame projection
   of the 21 pair correlations and the 7 levels, three 1-D convolutions over time (the first with stride 2), and
   attention pooling with a few learned queries -> (B, T', width) sequence and (B, pooled) summary.
 - `TrackEncoder`: the default trajectory branch over the observed track on the table plane: MLPs over the whole
@@ -157,7 +157,7 @@ class PaperAudioEncoder(nn.Module):
     def forward(self, spec: torch.Tensor) -> torch.Tensor:
         if tuple(spec.shape[1:]) != self.INPUT_SHAPE:
             raise ValueError(f"paper audio branch: input {tuple(spec.shape[1:])}, it needs (B, 559, 257, 14) "
-                             "spectrograms (perception.audio_features, kind 'paper')")
+                             "spectrograms (perception.audio.features, kind 'paper')")
         h = self.conv(spec[:, None])                    # (B, 64, 555, 1, 1)
         x = h[..., 0, 0].permute(2, 0, 1)               # (T', B, 64)
         x = torch.tanh(self.ln(self.gru1(x)))

@@ -24,14 +24,14 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from perception.audio_features import AudioFeatureConfig, audio_features
-from perception.gcc_features import GccConfig
-from perception.highpass import HighpassedClip
+from perception.audio.features import AudioFeatureConfig, audio_features
+from perception.audio.gcc import GccConfig
+from perception.audio.highpass import HighpassedClip
+from perception.data.observation import Calibration, Observation
 from perception.models import inputs as mi
 from perception.models import nets
 from perception.models.base import EndPointModel, Prediction, register
-from perception.observation import Calibration, Observation
-from perception.trajectory import TrackNormalizer, from_relative, make_relative
+from perception.vision.trajectory import TrackNormalizer, from_relative, make_relative
 
 CONFIGS = ("default", "paper")
 END_WEIGHT = 10.0   # the end point's weight in the trajectory loss: the displacement error is measured there

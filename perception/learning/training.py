@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from perception.feature_cache import cached_features
+from perception.data.feature_cache import cached_features
+from perception.data.observation import Calibration, ObservationDataset
 from perception.models.networks import NetworkModel
-from perception.observation import Calibration, ObservationDataset
 
 
 @dataclass(frozen=True)

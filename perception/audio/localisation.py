@@ -2,7 +2,7 @@
 
 Pipeline for one (7, N) full-scale clip at 48 kHz (an `Observation`'s audio):
 
-1. **Impacts and onsets** (`detect_onsets`): `perception.audio_features.detect_bounce_peaks` finds the impact peaks of
+1. **Impacts and onsets** (`detect_onsets`): `perception.audio.features.detect_bounce_peaks` finds the impact peaks of
    the high-passed 2 ms RMS envelope (the paper's bounce peaks). Each peak is refined to an onset on a finer envelope:
    the channel sum of the squared, high-passed (4th-order Butterworth at `highpass_hz`, zero phase) signals, smoothed
    over `onset_env_s`; the onset is the first sample after the last one below `onset_fraction` of the envelope's
@@ -27,8 +27,8 @@ it can be cached per drop; `ImpactSet.bearings(mic_positions_m)` then applies st
 positions. Times are seconds from the clip's first sample (the recording is not synchronised with the cameras).
 
 Cost (a few ms per clip; the features equal those of the whole-clip computation within rounding, onsets exactly):
-the seven channels are high-passed only in windows around the bounce peaks (`perception.highpass`; inside the GCC
-crop of `perception.gcc_features`, when the two share a `HighpassedClip`, only the backward pass runs); the channel
+the seven channels are high-passed only in windows around the bounce peaks (`perception.audio.highpass`; inside the GCC
+crop of `perception.audio.gcc`, when the two share a `HighpassedClip`, only the backward pass runs); the channel
 sum of the high-passed signals for the direct and reverberant energies is seven times the high-passed channel mean
 (the filter is linear), which the peak picker has filtered already; the GCC-PHAT of all impacts runs as one batch,
 its upsampled correlation evaluated at the searched lags only.
@@ -42,10 +42,10 @@ from itertools import combinations
 
 import numpy as np
 
-from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.gcc import inverse_dft_at_lags
+from perception.audio.highpass import HighpassedClip
 from perception.errors import PerceptionError
-from perception.gcc_features import inverse_dft_at_lags
-from perception.highpass import HighpassedClip
 
 N_MICS = 7
 PAIRS: tuple[tuple[int, int], ...] = tuple(combinations(range(N_MICS), 2))   # 21 pairs (i, j), i < j

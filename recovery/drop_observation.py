@@ -2,9 +2,10 @@
 
 `observe_drop` turns the sensor streams of a drop (the wrist camera's frames at the release pose, the 7-channel audio
 clip) into a `DropObservation` with exactly the code the dataset generator uses for training data
-(`perception.dataset_generate.process_seed`): the project's `ColorTracker` on every wrist frame, the observed track
-from `perception.trajectory.observed_trajectory` (the last 65 detections, front-padded), and the audio through the
-stored int16 PCM (`quantise_audio`, then / `AUDIO_SCALE`, as the dataset loader returns it). A drop whose object is
+(`datagen.generate.process_seed`): the project's `ColorTracker` on every wrist frame, the observed track from
+`perception.vision.trajectory.observed_trajectory` (the last 65 detections, front-padded), and the audio through the
+stored int16 PCM (`perception.data.format.quantise_audio`, then / `AUDIO_SCALE`, as the dataset loader returns it).
+A drop whose object is
 still (or again) in the wrist image in the last frame was never lost (the dataset's `never_left_wrist_view`): it needs
 no prediction, and its last detection is where to look.
 
@@ -16,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from perception.dataset_format import AUDIO_SCALE
-from perception.dataset_generate import quantise_audio
-from perception.observation import Calibration, check_audio
-from perception.tracking import ColorTracker
-from perception.trajectory import last_wrist_frame, observed_trajectory, valid_frames
+from perception.data.format import AUDIO_SCALE
+from perception.data.format import quantise_audio
+from perception.data.observation import Calibration, check_audio
+from perception.vision.tracking import ColorTracker
+from perception.vision.trajectory import last_wrist_frame, observed_trajectory, valid_frames
 from recovery.errors import RecoveryError
 
 

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from perception.calibration import apply_homography
 from perception.errors import TrajectoryError
+from perception.vision.calibration import apply_homography
 
 OBSERVED_LEN = 65
 POST_LEN = 70
@@ -166,7 +166,7 @@ def build_trajectory(wrist_track: np.ndarray, ceiling_track: np.ndarray, mapping
     Args:
         wrist_track: (T, 2) wrist-camera track (px).
         ceiling_track: (T, 2) ceiling-camera track (ceiling px), same frame clock as `wrist_track`.
-        mapping: a `perception.calibration.TablePlaneMapping` (anything with `ceiling_to_wrist`) or a (3, 3)
+        mapping: a `perception.vision.calibration.TablePlaneMapping` (anything with `ceiling_to_wrist`) or a (3, 3)
             ceiling -> wrist homography, at the tracks' resolutions.
 
     Raises:

@@ -9,7 +9,7 @@ Their layout, as their loader reads it (`shared/facts/paper.md`)::
 
 ARCHIVE may be that folder, the `dataset_archive` folder itself (partition.json inside it or next to it), or a .zip /
 .tar(.gz) file holding either. `import_authors(archive, out, calibration=...)` writes a complete dataset folder that
-`perception.dataset.open_dataset` and `perception.observation.ObservationDataset` read like a generated one:
+`perception.dataset.open_dataset` and `perception.data.observation.ObservationDataset` read like a generated one:
 
 - one `drops/drop_<ID>.npz` per ID of the partition, the ID as the seed; `split.json` is their partition;
 - `audio`: the WAV as int16 (7, N) (float WAVs scaled by 32767 and clipped, int32 shifted to 16 bits), resampled to
@@ -46,11 +46,12 @@ from typing import Callable
 
 import numpy as np
 
-from perception.audio_features import detect_bounce_peaks
-from perception.dataset_format import (DROPS_DIR, FORMAT_NAME, FORMAT_VERSION, MANIFEST_NAME, SPLIT_NAME, SPLITS,
-                                       DatasetError, atomic_write_json, drop_filename, write_drop_file)
-from perception.observation import N_CHANNELS, SAMPLE_RATE_HZ, Calibration, ObservationError
-from perception.trajectory import COMPLETE_LEN, OBSERVED_LEN, POST_LEN, TrackNormalizer, keep_first, make_relative
+from perception.audio.features import detect_bounce_peaks
+from perception.data.format import (DROPS_DIR, FORMAT_NAME, FORMAT_VERSION, MANIFEST_NAME, SPLIT_NAME, SPLITS,
+                                    DatasetError, atomic_write_json, drop_filename, write_drop_file)
+from perception.data.observation import N_CHANNELS, SAMPLE_RATE_HZ, Calibration, ObservationError
+from perception.vision.trajectory import (COMPLETE_LEN, OBSERVED_LEN, POST_LEN, TrackNormalizer, keep_first,
+                                          make_relative)
 
 AUTHORS_FRAME_SIZE = (640, 480)
 SOURCE = "authors"
@@ -281,7 +282,7 @@ def import_authors(archive, out, calibration: Calibration | None = None, log: Ca
                                                              f"{archive} --out {out}",
         "scenario_name": SOURCE, "scenario": scenario, "base_seed": int(ids[0]), "count": len(ids),
         "last_seed": int(ids[-1]),
-        "generation": {"source": SOURCE, "peak_picker": "perception.audio_features.PeakPickerConfig defaults, times "
+        "generation": {"source": SOURCE, "peak_picker": "perception.audio.features.PeakPickerConfig defaults, times "
                                                         "from the clip's first sample"},
         "calibration": {"mapping": {"H_wrist_from_ceiling": np.eye(3).tolist(), "n_corners": 0, "rms_px": 0.0,
                                     "max_error_px": 0.0, "wrist_size": [w, h], "ceiling_size": [w, h],

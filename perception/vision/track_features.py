@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from perception.observation import check_observed
+from perception.data.observation import check_observed
 
 
 def n_real_points(observed_px: np.ndarray) -> int:

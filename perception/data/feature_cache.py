@@ -5,7 +5,7 @@
 
     X = cached_features(ObservationDataset("data/S", "train"), "b6-audio", config, fn)   # (n, ...) stacked
 
-Layout (the same pattern as `perception.torch_dataset`'s audio-feature cache)::
+Layout (the same pattern as `perception.data.torch_dataset`'s audio-feature cache)::
 
     <dataset>/features/<name>-<config hash>/config.json                      {"name", "config_hash", "config"}
     <dataset>/features/<name>-<config hash>/drop_<seed>.<checksum[:16]>.npy  one drop's features
@@ -14,7 +14,7 @@ The config hash is the first 12 hex digits of the sha256 of the configuration's 
 setting (put a version number in the configuration when the code that computes the features changes) gives a new
 folder. The file name carries the first 16 hex digits of the drop file's checksum, so a rebuilt drop or another
 dataset sharing a `cache_dir` never gets the features of different audio. Files are written through a temporary file
-and `os.replace` (`perception.dataset_format.atomic_write_bytes`): a killed process leaves no half-written feature
+and `os.replace` (`perception.data.format.atomic_write_bytes`): a killed process leaves no half-written feature
 file; a damaged or unreadable one (truncated, not an .npy, an object array) is recomputed and rewritten.
 
 What goes into a cache must be computed from a drop's `Observation` only (the audio and the observed track): never
@@ -31,8 +31,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from perception.dataset_format import (CHECKSUM_KEY, FEATURES_DIR, DatasetError, atomic_write_bytes,
-                                       atomic_write_json, drop_filename, read_drop_file)
+from perception.data.format import (CHECKSUM_KEY, FEATURES_DIR, DatasetError, atomic_write_bytes,
+                                    atomic_write_json, drop_filename, read_drop_file)
 from perception.errors import PerceptionError
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.]*$")
@@ -160,7 +160,7 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
     A drop is read (audio included) only on a cache miss; on a hit only its checksum entry is read.
 
     Args:
-        ds: a `perception.observation.ObservationDataset` (any split).
+        ds: a `perception.data.observation.ObservationDataset` (any split).
         name, config: the feature kind and its settings (see `FeatureCache`).
         fn: `Observation -> np.ndarray`, the same shape for every drop. It must use the observation only.
         progress: show a tqdm bar.
@@ -173,7 +173,7 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
     Raises:
         FeatureCacheError: drops gave features of different shapes. DatasetError: a drop file is missing or damaged.
     """
-    from perception.observation import observation_of
+    from perception.data.observation import observation_of
 
     fc = cache if cache is not None else FeatureCache(ds.path, name, config, cache_dir=cache_dir)
     subset = ds.subset

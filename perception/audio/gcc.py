@@ -23,7 +23,7 @@ Output (frames, 21 * (2 * max_lag + 1) + 7) float32; with the defaults (1.0 s, 5
 (186, 532).
 
 Cost (a few ms per clip): the high-passed channel mean of step 1 and the crop's high-passed channels come from a
-`perception.highpass.HighpassedClip` that the classical localiser of the same drop shares; frames are formed from
+`perception.audio.highpass.HighpassedClip` that the classical localiser of the same drop shares; frames are formed from
 whole hops; the inverse FFT of step 4 is evaluated at the 2 * max_lag + 1 lags only (a matrix product; equal to the
 full inverse FFT within float32 rounding: about 1e-6 at most, a last-digit change in 0.05 % of the float16 values the
 training cache stores).
@@ -40,7 +40,7 @@ from itertools import combinations
 import numpy as np
 import scipy.fft
 
-from perception.highpass import HighpassedClip, highpass_sos, sosfilt
+from perception.audio.highpass import HighpassedClip, highpass_sos, sosfilt
 
 N_CHANNELS = 7
 PAIRS = tuple(combinations(range(N_CHANNELS), 2))   # 21 (i, j), i < j
@@ -193,7 +193,8 @@ def gcc_features(audio: np.ndarray, config: GccConfig | None = None, clip: Highp
                  ) -> np.ndarray:
     """(frames, features) float32 GCC-PHAT + level features of one (7, N) clip (see the module docstring).
 
-    `clip`: the clip's `perception.highpass.HighpassedClip` (shares the filtered channel mean with other features),
+    `clip`: the clip's `perception.audio.highpass.HighpassedClip` (shares the filtered channel mean with other
+    features),
     or None.
     """
     cfg = config or GccConfig()

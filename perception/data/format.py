@@ -6,7 +6,7 @@ Layout of a dataset folder (documented for readers without this code in docs/dat
     split.json                {"train": [seeds], "val": [...], "test": [...]}, written when generation completes
     drops/drop_000123.npz     one accepted drop, named by its seed (numpy .npz, zip-deflated, no pickled objects)
     rejected/seed_000124.json one excluded drop: its seed and exclusion reason(s)
-    features/<hash>/...       audio-feature cache of perception.torch_dataset (optional)
+    features/<hash>/...       audio-feature cache of perception.data.torch_dataset (optional)
 
 Every drop file carries `checksum`: the sha256 over its other arrays in sorted key order (see `array_checksum`). The
 loader checks it, the keys, the exact dtypes and shapes and the format version of each file when it reads it; any
@@ -552,22 +552,16 @@ class DropDataset(Sequence):
         return str(self.manifest.get("scenario", {}).get("name", "?"))
 
     @property
-    def scenario(self):
-        from sim.scenario import scenario_from_dict
-
-        return scenario_from_dict(self.manifest["scenario"])
-
-    @property
     def calibration(self):
         """The ceiling -> wrist `TablePlaneMapping` at the tracking resolutions."""
-        from perception.calibration import TablePlaneMapping
+        from perception.vision.calibration import TablePlaneMapping
 
         return TablePlaneMapping.from_dict(self.manifest["calibration"]["mapping"])
 
     @property
     def normalizer(self):
         """The `TrackNormalizer` fitted on the train split's relative complete tracks."""
-        from perception.trajectory import TrackNormalizer
+        from perception.vision.trajectory import TrackNormalizer
 
         if "normalizer" not in self.manifest:
             raise DatasetError(f"{self.path / MANIFEST_NAME}: no normaliser (generation not complete)")
@@ -584,6 +578,11 @@ class DropDataset(Sequence):
         K = np.asarray(c["K"], dtype=float)
         intr = Intrinsics(int(c["width"]), int(c["height"]), K[0, 0], K[1, 1], K[0, 2], K[1, 2])
         return PinholeCamera(intr, np.asarray(c["T_world_cam"], dtype=float))
+
+
+def quantise_audio(samples: np.ndarray) -> np.ndarray:
+    """The stored int16 PCM of a float clip (full scale 1.0 <-> 32767, clipped to +-1)."""
+    return np.round(np.clip(samples, -1.0, 1.0) * AUDIO_SCALE).astype(np.int16)
 
 
 def open_dataset(path, allow_incomplete: bool = False) -> DropDataset:

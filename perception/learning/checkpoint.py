@@ -50,7 +50,7 @@ def shipped_checkpoint(name: str) -> Path:
 
 def save_checkpoint(path, model, training: dict[str, Any] | None = None) -> Path:
     """Write `model` (an `EndPointModel`) to `path` atomically; returns the path."""
-    from perception.dataset_format import atomic_write_bytes
+    from perception.data.format import atomic_write_bytes
 
     path = Path(path)
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": model.name, "state": model.state(),

@@ -1,8 +1,10 @@
 """Generating a drop dataset: seeded drops in parallel processes, resumable, deterministic in the worker count.
 
 Drop seeds are `base_seed, base_seed + 1, ...`. Each seed is simulated (`sim.drop.simulate_drop`, both cameras and the
-microphone array), both videos are tracked (`perception.tracking.ColorTracker`), the paper's exclusion rules are applied
-(`perception.trajectory.exclusion_reasons` with the simulator's left-table / hit-robot / at-rest flags) and the drop is
+microphone array), both videos are tracked (`perception.vision.tracking.ColorTracker`), the paper's exclusion rules
+are applied
+(`perception.vision.trajectory.exclusion_reasons` with the simulator's left-table / hit-robot / at-rest flags) and the
+drop is
 written either as an accepted `drops/drop_<seed>.npz` or as a `rejected/seed_<seed>.json` record. The dataset is the
 first `count` accepted seeds in seed order, whatever the number of workers; seeds after the `count`-th accepted one that
 parallel workers finished anyway are deleted at the end. Every file is written atomically (temporary file in the same
@@ -33,12 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from perception.audio_features import PeakPickerConfig, detect_bounce_peaks
-from perception.dataset_format import (AUDIO_SCALE, DROPS_DIR, FORMAT_NAME, FORMAT_VERSION, MANIFEST_NAME,
-                                       REJECTED_DIR, SPLIT_NAME, DatasetError, atomic_write_json, drop_filename,
-                                       is_temp_name, list_drop_seeds, list_rejected_seeds, make_split,
-                                       read_drop_file, read_manifest, rejected_filename, remove_temp_files,
-                                       write_drop_file)
+from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.data.format import (AUDIO_SCALE, DROPS_DIR, FORMAT_NAME, FORMAT_VERSION, MANIFEST_NAME,
+                                    REJECTED_DIR, SPLIT_NAME, DatasetError, atomic_write_json, drop_filename,
+                                    is_temp_name, list_drop_seeds, list_rejected_seeds, make_split,
+                                    read_drop_file, read_manifest, rejected_filename, remove_temp_files,
+                                    quantise_audio, write_drop_file)
 
 TRUE_TRAJECTORY_RATE_HZ = 250.0  # every 4th step of the 1 ms physics
 SIMULATION_ERROR = "simulation_error"
@@ -66,7 +68,7 @@ class GenerationOptions:
     peak_picker: PeakPickerConfig = PeakPickerConfig()
 
     def to_dict(self) -> dict:
-        from perception.tracking import ColorTracker
+        from perception.vision.tracking import ColorTracker
 
         return {"true_trajectory_rate_hz": self.true_trajectory_rate_hz,
                 "max_post_gap_frames": self.max_post_gap_frames,
@@ -160,9 +162,9 @@ def calibrate_dataset(scenario) -> dict:
         perception.errors.CalibrationError: fewer than 4 ChArUco corners common to both stills (the arm may hide
             boards from the ceiling camera); the message says how many each camera found.
     """
-    from perception.calibration import calibrate_from_detections, detect_charuco_corners
+    from perception.vision.calibration import calibrate_from_detections, detect_charuco_corners
     from rig.cameras import PinholeCamera
-    from sim.drop import drop_seeds
+    from sim.world import drop_seeds
     from rig.charuco import calibration_still_intrinsics
     from sim.world import DropWorld
 
@@ -218,8 +220,8 @@ _CTX: dict[str, Any] = {}
 def _init_worker(ctx: WorkerContext, ignore_sigint: bool = True) -> None:
     if ignore_sigint:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and lets running drops finish
-    from perception.calibration import TablePlaneMapping
-    from perception.tracking import ColorTracker
+    from perception.vision.calibration import TablePlaneMapping
+    from perception.vision.tracking import ColorTracker
     _CTX["scenario"] = ctx.scenario
     _CTX["mapping"] = TablePlaneMapping.from_dict(ctx.mapping_dict)
     _CTX["tracker"] = ColorTracker()
@@ -241,11 +243,6 @@ def _decimated_indices(n: int, time_step_s: float, rate_hz: float) -> np.ndarray
     if idx[-1] != n - 1:
         idx = np.append(idx, n - 1)
     return idx
-
-
-def quantise_audio(samples: np.ndarray) -> np.ndarray:
-    """The stored int16 PCM of a float clip (full scale 1.0 <-> 32767, clipped to +-1)."""
-    return np.round(np.clip(samples, -1.0, 1.0) * AUDIO_SCALE).astype(np.int16)
 
 
 def pcm_bounce_peaks(pcm: np.ndarray, clip, options: GenerationOptions):
@@ -313,7 +310,7 @@ def process_seed(seed: int) -> dict:
     `simulation_error` rejection; an error while writing the seed's file (OSError such as a full disk, or DatasetError)
     propagates, so no record is left and a rerun retries the seed.
     """
-    from perception.trajectory import build_trajectory, exclusion_reasons, valid_frames
+    from perception.vision.trajectory import build_trajectory, exclusion_reasons, valid_frames
     from sim.drop import simulate_drop
 
     sc, mapping, tracker, out, options = (_CTX["scenario"], _CTX["mapping"], _CTX["tracker"], _CTX["out"],
@@ -394,10 +391,13 @@ class _Lock:
     def __init__(self, folder: Path):
         self.path = folder / ".lock"
         self.fd: int | None = None
+        self.created = False
+        self.remove_if_new = False       # set by the holder: delete the lock file on release if this run made it
 
     def __enter__(self):
         import fcntl
 
+        self.created = not self.path.exists()
         self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -412,6 +412,8 @@ class _Lock:
         if self.fd is not None:
             import fcntl
 
+            if self.remove_if_new and self.created:
+                self.path.unlink(missing_ok=True)
             fcntl.flock(self.fd, fcntl.LOCK_UN)
             os.close(self.fd)
             self.fd = None
@@ -420,6 +422,23 @@ class _Lock:
 def _command_line(scenario_arg: str, count: int, seed: int, out: Path) -> str:
     return (f"python -m perception.dataset generate --scenario {scenario_arg} --count {count} --seed {seed} "
             f"--out {out}")
+
+
+def _check_new_dataset_folder(out: Path) -> None:
+    """Refuse a folder without a manifest that is not empty (only a dataset's own leftovers are allowed).
+
+    Raises:
+        GenerationConflict: `out` is a file, or holds other things (named).
+    """
+    if out.exists() and not out.is_dir():
+        raise GenerationConflict(f"{out}: is a file; give a folder for the dataset")
+    if not out.is_dir() or (out / MANIFEST_NAME).exists():
+        return
+    others = [p.name for p in out.iterdir() if p.name not in (".lock", DROPS_DIR, REJECTED_DIR)
+              and not is_temp_name(p.name)]
+    if others or list_drop_seeds(out) or list_rejected_seeds(out):
+        what = ", ".join(sorted(others)[:5]) or "drop files without a manifest"
+        raise GenerationConflict(f"{out}: not empty and not a dataset folder (holds {what}); choose a new --out folder")
 
 
 def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: GenerationOptions,
@@ -477,11 +496,7 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
             (out / SPLIT_NAME).unlink(missing_ok=True)
             atomic_write_json(manifest_path, manifest)
         return manifest
-    others = [p.name for p in out.iterdir() if p.name not in (".lock", DROPS_DIR, REJECTED_DIR)
-              and not is_temp_name(p.name)]
-    if others or list_drop_seeds(out) or list_rejected_seeds(out):
-        what = ", ".join(sorted(others)[:5]) or "drop files without a manifest"
-        raise GenerationConflict(f"{out}: not empty and not a dataset folder (holds {what}); choose a new --out folder")
+    _check_new_dataset_folder(out)
     log(f"calibrating the cameras of scenario {scenario.name!r} at the release pose ...")
     cal = calibrate_dataset(scenario)
     c = cal["calibration"]
@@ -602,20 +617,31 @@ def generate(scenario_arg, count: int, base_seed: int, out, workers: int | None 
     else:
         scenario = load_scenario(scenario_arg)
     out = Path(out)
+    _check_new_dataset_folder(out)             # before anything is made in it: a refused folder is left as it was
+    made_folder = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    with _Lock(out):
-        remove_temp_files(out)  # e.g. a killed first manifest write
-        manifest = prepare_folder(out, scenario, count, base_seed, options, str(scenario_arg), log)
-        for sub in (DROPS_DIR, REJECTED_DIR):
-            (out / sub).mkdir(exist_ok=True)
-            remove_temp_files(out / sub)
-        if manifest.get("state") == "complete":
-            log(f"{out}: already complete ({count} accepted drops)")
-            summ = manifest.get("summary", {})
-            return GenerationResult(out, True, count, int(summ.get("attempted", 0)),
-                                    dict(summ.get("exclusions", {})), 0, time.perf_counter() - t_start)
-        return _run(out, manifest, scenario, count, base_seed, workers, options, progress, stop_after, max_errors,
-                    log, t_start, in_process)
+    try:
+        with _Lock(out) as lock:
+            try:
+                remove_temp_files(out)  # e.g. a killed first manifest write
+                manifest = prepare_folder(out, scenario, count, base_seed, options, str(scenario_arg), log)
+            except GenerationConflict:
+                lock.remove_if_new = True           # a refused folder keeps no lock file of ours
+                raise
+            for sub in (DROPS_DIR, REJECTED_DIR):
+                (out / sub).mkdir(exist_ok=True)
+                remove_temp_files(out / sub)
+            if manifest.get("state") == "complete":
+                log(f"{out}: already complete ({count} accepted drops)")
+                summ = manifest.get("summary", {})
+                return GenerationResult(out, True, count, int(summ.get("attempted", 0)),
+                                        dict(summ.get("exclusions", {})), 0, time.perf_counter() - t_start)
+            return _run(out, manifest, scenario, count, base_seed, workers, options, progress, stop_after,
+                        max_errors, log, t_start, in_process)
+    except GenerationConflict:
+        if made_folder and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
 
 
 def _run(out, manifest, scenario, count, base_seed, workers, options, progress, stop_after, max_errors, log,
@@ -801,7 +827,7 @@ def _warn_split_change(split, seeds, base_seed, old_count, count, log) -> None:
 def _finish(out: Path, manifest: dict, count: int, base_seed: int, last_seed: int, attempted: int, exclusions: dict,
             log) -> None:
     """Prune seeds after the count-th accepted one, check every drop, write split.json and complete the manifest."""
-    from perception.trajectory import TrackNormalizer, make_relative
+    from perception.vision.trajectory import TrackNormalizer, make_relative
 
     pruned = 0
     for s in list_drop_seeds(out):

@@ -25,8 +25,8 @@ from typing import Sequence
 
 import numpy as np
 
+from perception.data.observation import Calibration
 from perception.errors import PerceptionError
-from perception.observation import Calibration
 from rig.cameras import PinholeCamera, look_down_pose
 
 REPORT_HEIGHTS_M = (0.25, 0.30, 0.35, 0.45)

@@ -1,8 +1,8 @@
 """The 4th-order Butterworth high-pass of the audio features, and one clip's high-passed signals, each computed once
 and only where they are needed.
 
-The GCC-PHAT features (`perception.gcc_features`), the bounce peak picker (`perception.audio_features`) and the
-classical localiser (`perception.acoustic_localisation`) all high-pass the same clip at 1 kHz:
+The GCC-PHAT features (`perception.audio.gcc`), the bounce peak picker (`perception.audio.features`) and the
+classical localiser (`perception.audio.localisation`) all high-pass the same clip at 1 kHz:
 
 - the channel mean, causal from rest at the first sample (`sosfilt`: the GCC crop's first impact);
 - the channel mean, zero phase (`sosfiltfilt`: odd extension at both ends, steady-state starts; the bounce peaks);
@@ -34,9 +34,14 @@ from __future__ import annotations
 import functools
 import math
 
-import numba
 import numpy as np
-from scipy import signal
+
+
+def _scipy_signal():
+    """scipy.signal, imported on first use: it takes about 1 s, which a command's `--help` should not wait for."""
+    from scipy import signal
+
+    return signal
 
 ORDER = 4
 SETTLE_TOLERANCE = 1e-24
@@ -54,13 +59,13 @@ def highpass_sos(corner_hz: float, sample_rate: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def _design(corner_hz: float, sample_rate: float) -> np.ndarray:
-    return signal.butter(ORDER, corner_hz, "highpass", fs=sample_rate, output="sos")
+    return _scipy_signal().butter(ORDER, corner_hz, "highpass", fs=sample_rate, output="sos")
 
 
 @functools.lru_cache(maxsize=32)
 def _steady_state(corner_hz: float, sample_rate: float) -> np.ndarray:
     """`sosfilt_zi` of the design (it costs more than filtering a short window, so it is computed once)."""
-    return signal.sosfilt_zi(_design(corner_hz, sample_rate))
+    return _scipy_signal().sosfilt_zi(_design(corner_hz, sample_rate))
 
 
 def passes(corner_hz: float, sample_rate: float) -> bool:
@@ -72,7 +77,7 @@ def passes(corner_hz: float, sample_rate: float) -> bool:
 @functools.lru_cache(maxsize=32)
 def settle_samples(corner_hz: float, sample_rate: float) -> int:
     """Samples after which any start-up state of the high-pass has decayed below `SETTLE_TOLERANCE` of itself."""
-    _, poles, _ = signal.butter(ORDER, corner_hz, "highpass", fs=sample_rate, output="zpk")
+    _, poles, _ = _scipy_signal().butter(ORDER, corner_hz, "highpass", fs=sample_rate, output="zpk")
     radius = float(np.max(np.abs(poles)))
     return int(math.ceil(math.log(SETTLE_TOLERANCE) / math.log(radius)))
 
@@ -83,8 +88,7 @@ def _edge(sos: np.ndarray) -> int:
     return 3 * ntaps
 
 
-@numba.njit(cache=True, nogil=True)
-def _biquad_pair(sos, x, state, y):  # pragma: no cover - compiled
+def _biquad_pair_loop(sos, x, state, y):  # pragma: no cover - compiled
     """Two second-order sections in direct form II transposed over each row of x (R, N) into y (R, N) float64,
     from and into state (R, 2, 2): scipy's `sosfilt` loop, the same operations in the same order."""
     b00, b01, b02, a01, a02 = sos[0, 0], sos[0, 1], sos[0, 2], sos[0, 4], sos[0, 5]
@@ -104,6 +108,14 @@ def _biquad_pair(sos, x, state, y):  # pragma: no cover - compiled
         state[r, 0, 0], state[r, 0, 1], state[r, 1, 0], state[r, 1, 1] = s00, s01, s10, s11
 
 
+@functools.cache
+def _biquad_pair():
+    """`_biquad_pair_loop` compiled by numba: on first use (numba takes about 0.3 s to import), cached on disk."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True)(_biquad_pair_loop)
+
+
 def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray | None = None):
     """`scipy.signal.sosfilt(sos, x, axis=-1, zi=zi)`: the same samples (float64), by a compiled loop for the
     two-section filters of this module (several times faster than scipy's on multi-channel float32 input, which
@@ -119,6 +131,7 @@ def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray | None = None):
     x = np.asarray(x)
     sos = np.asarray(sos, dtype=np.float64)
     if sos.shape != (2, 6) or x.dtype not in (np.float32, np.float64) or x.ndim == 0 or x.shape[-1] == 0:
+        signal = _scipy_signal()
         return signal.sosfilt(sos, x, axis=-1) if zi is None else signal.sosfilt(sos, x, axis=-1, zi=zi)
     lead = x.shape[:-1]
     rows = x.reshape(-1, x.shape[-1])
@@ -128,7 +141,7 @@ def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray | None = None):
         state = np.array(np.moveaxis(np.broadcast_to(zi, (2,) + lead + (2,)).reshape(2, -1, 2), 0, 1),
                          dtype=np.float64, order="C")                         # a writable copy
     y = np.empty(rows.shape, dtype=np.float64)
-    _biquad_pair(sos, rows, state, y)
+    _biquad_pair()(sos, rows, state, y)
     y = y.reshape(x.shape)
     if zi is None:
         return y
@@ -166,8 +179,8 @@ def zero_phase(sos: np.ndarray, x: np.ndarray, zi: np.ndarray | None = None) -> 
     """
     edge = _edge(sos)
     if x.shape[-1] <= edge:
-        return signal.sosfiltfilt(sos, x, axis=-1)               # raises sosfiltfilt's error
-    zi = signal.sosfilt_zi(sos) if zi is None else zi
+        return _scipy_signal().sosfiltfilt(sos, x, axis=-1)               # raises sosfiltfilt's error
+    zi = _scipy_signal().sosfilt_zi(sos) if zi is None else zi
     return _backward(sos, zi, _forward(sos, zi, x))[..., edge:-edge]
 
 

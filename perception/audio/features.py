@@ -20,7 +20,7 @@ Model features (`AudioFeatureConfig`, `audio_features`), input (7, N) float32 fu
   `cheap()` gives decimate 4 (12 kHz), nperseg 256, noverlap 128, the first 96 bins (up to 4.5 kHz): (280, 96, 13),
   about 14 times fewer values than the paper's features.
 
-`config_hash` names a configuration for the on-disk cache (`perception.torch_dataset`).
+`config_hash` names a configuration for the on-disk cache (`perception.data.torch_dataset`).
 
 Bounce duration (`detect_bounce_peaks`), as the paper measures it, "the difference between the first peak and last peak
 in audio wave data": the channels are mixed down (mean), high-passed (4th-order Butterworth, `highpass_hz`, zero
@@ -211,13 +211,13 @@ def detect_bounce_peaks(audio: np.ndarray, sample_rate: int, start_time_s: float
                         config: PeakPickerConfig | None = None, clip=None) -> BouncePeaks:
     """Impact peaks of a (7, N) or (N,) clip: mixed down, high-passed RMS envelope above a noise-floor threshold.
 
-    `clip`: the clip's `perception.highpass.HighpassedClip`, to share its filtered mean with other features (None:
+    `clip`: the clip's `perception.audio.highpass.HighpassedClip`, to share its filtered mean with other features (None:
     made here).
     """
     from scipy import signal
     from scipy.ndimage import uniform_filter1d
 
-    from perception.highpass import HighpassedClip
+    from perception.audio.highpass import HighpassedClip
 
     cfg = config or PeakPickerConfig()
     shape = np.shape(audio)

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from perception.calibration import TablePlaneMapping
-from perception.dataset_format import DatasetError, open_dataset
+from perception.data.format import DatasetError, open_dataset
 from perception.errors import PredictionError
-from perception.trajectory import OBSERVED_LEN
+from perception.vision.calibration import TablePlaneMapping
+from perception.vision.trajectory import OBSERVED_LEN
 from rig.cameras import Intrinsics, PinholeCamera
 from rig.mic_array import mic_positions_from_mapping
 
@@ -223,6 +223,12 @@ def rest_height_of(obj: dict) -> float:
     return size / 2.0
 
 
+def view_height_of(scenario: dict) -> float:
+    """The wrist camera's height above the table at the viewing pose (m), from a scenario given as a mapping (a
+    dataset manifest's copy): its `recovery.view_height_m`, 0.30 m where the scenario leaves the default."""
+    return float(scenario.get("recovery", {}).get("view_height_m", 0.30))
+
+
 class ObservationDataset:
     """A dataset folder seen as (Observation, Truth) pairs with one Calibration.
 
@@ -289,12 +295,12 @@ class ObservationDataset:
 
 
 def truth_of(drop) -> Truth:
-    """The `Truth` of a `perception.dataset_format.Drop`."""
+    """The `Truth` of a `perception.data.format.Drop`."""
     fields = {k: drop[k] for k in TRUTH_FIELDS if k in drop.keys()}
     return Truth(int(drop.seed), np.asarray(drop.end_xy_m, dtype=float), np.asarray(drop.complete_px, dtype=float),
                  np.asarray(drop.end_position_m, dtype=float), fields)
 
 
 def observation_of(drop) -> Observation:
-    """The `Observation` of a `perception.dataset_format.Drop`."""
+    """The `Observation` of a `perception.data.format.Drop`."""
     return Observation(drop.audio, np.asarray(drop.observed_px, dtype=float), int(drop.sample_rate))

@@ -3,11 +3,12 @@
     ds = DropTorchDataset("data/S", split="train")                       # the paper's features, fitted normaliser
     ds = DropTorchDataset("data/S", split="val", features=AudioFeatureConfig.cheap())
     item = ds[0]
-    item["audio"]     # float32 (559, 257, 14) paper features (perception.audio_features)
+    item["audio"]     # float32 (559, 257, 14) paper features (perception.audio.features)
     item["observed"]  # float32 (65, 2)  normalised relative observed track
     item["complete"]  # float32 (135, 2) normalised relative complete track (the target)
 
-Tracks are made relative with `perception.trajectory.make_relative` (first point minus every point) and min-max scaled
+Tracks are made relative with `perception.vision.trajectory.make_relative` (first point minus every point) and min-max
+scaled
 with a `TrackNormalizer`: by default the one fitted on the train split's relative complete tracks and stored in the
 dataset manifest (so val/test use the train statistics); `normalizer="paper"` uses the paper's fixed ranges rescaled to
 the wrist frame width; a `TrackNormalizer` may also be given. `item["origin_px"]` (the absolute first point) and
@@ -29,11 +30,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from perception.audio_features import AudioFeatureConfig, audio_features, config_hash
-from perception.feature_cache import stored_checksum
-from perception.dataset_format import (FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes, atomic_write_json,
-                                       drop_filename, open_dataset)
-from perception.trajectory import TrackNormalizer, make_relative
+from perception.audio.features import AudioFeatureConfig, audio_features, config_hash
+from perception.data.feature_cache import stored_checksum
+from perception.data.format import (FEATURES_DIR, SPLITS, DatasetError, atomic_write_bytes, atomic_write_json,
+                                    drop_filename, open_dataset)
+from perception.vision.trajectory import TrackNormalizer, make_relative
 
 
 class DropTorchDataset(Dataset):

@@ -3,7 +3,7 @@
 (a) travel distance after the first impact (straight-line xy distance from the first impact's contact point to the
     resting centre, as the paper's "geodesic distance"), histogram with a Gaussian kernel density curve
     (scipy.stats.gaussian_kde, Scott's bandwidth) scaled to counts;
-(b) bounce duration measured from the audio (first to last peak, `perception.audio_features.detect_bounce_peaks`);
+(b) bounce duration measured from the audio (first to last peak, `perception.audio.features.detect_bounce_peaks`);
 (c) hexbin of the end locations in the ceiling camera's image (the true resting centres projected with the stored
     ceiling camera model), with the wrist camera's initial view (its image outline on the table plane) drawn as a
     polygon.
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.dataset_format import DatasetError, open_dataset
+from perception.data.format import DatasetError, open_dataset
 
 
 def collect(dataset) -> dict[str, np.ndarray]:
@@ -157,10 +157,14 @@ def plot_figure4(dataset, path: Path, rows: dict | None = None) -> Path:
     ax.set_title("(c) end locations in the ceiling camera's view")
     fig.suptitle(f"{dataset.scenario_name}: {n} drops ({dataset.path.name})")
     fig.tight_layout()
+    from rig.files import atomic_output
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -180,9 +184,11 @@ def run_stats(folder, plot: Path | None = None, json_out: Path | None = None, lo
         p = plot_figure4(ds, plot, rows)
         log(f"wrote {p}")
     if json_out is not None:
+        from rig.files import atomic_output
+
         json_out = Path(json_out)
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(json.dumps(summary, indent=2) + "\n")
+        with atomic_output(json_out) as tmp:
+            tmp.write_text(json.dumps(summary, indent=2) + "\n")
         log(f"wrote {json_out}")
     return summary
 

@@ -1,0 +1,1 @@
+"""Learning: training, checkpoints and the paper's metrics."""
