@@ -25,6 +25,7 @@ import perception.data.format as dataset_format
 from perception.data.format import DROP_KEYS, drop_filename, write_drop_file
 import perception.dataset as dataset_cli
 from perception.dataset import FORMAT_VERSION, DatasetError, array_checksum, make_split, open_dataset, read_drop_file
+from rig.files import is_temp_name
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNT = 6
@@ -76,7 +77,7 @@ def test_first_count_accepted_seeds_and_records(small):
     assert sum(m["summary"]["exclusions"].values()) == len(rejected)
     for r in ds.rejected():
         assert r["exclusion_reason"] in r["exclusion_reasons"]
-    assert not list(small.rglob("*.tmp"))
+    assert not [q for q in small.rglob("*") if is_temp_name(q.name)]
 
 
 def test_stop_and_resume_with_other_worker_count_equals_uninterrupted(small, tmp_path):
@@ -90,7 +91,7 @@ def test_stop_and_resume_with_other_worker_count_equals_uninterrupted(small, tmp
     (out / "drops" / ".drop_000099.npz.abcd.tmp").write_bytes(b"PK\x03\x04 half a file")
     res = generate(SCENARIO, COUNT, 0, out, workers=2, progress=False, log=_quiet)
     assert res.complete and res.accepted == COUNT
-    assert not list(out.rglob("*.tmp"))
+    assert not [q for q in out.rglob("*") if is_temp_name(q.name)]
     assert _fingerprint(out) == _fingerprint(small)
     # A rerun of a complete dataset does nothing.
     res2 = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=_quiet)
@@ -138,7 +139,7 @@ def test_ctrl_c_exits_cleanly_and_resume_equals_uninterrupted(small, tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert "run the same command again to resume" in err
-    assert not list(out.rglob("*.tmp"))
+    assert not [q for q in out.rglob("*") if is_temp_name(q.name)]
     res = generate(SCENARIO, COUNT, 0, out, workers=1, progress=False, log=_quiet)
     assert res.complete
     assert _fingerprint(out) == _fingerprint(small)

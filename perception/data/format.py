@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from perception.errors import PerceptionError
+from rig.files import atomic_output, is_temp_name
 
 FORMAT_NAME = "dropfind-drop-dataset"
 FORMAT_VERSION = 1
@@ -85,51 +84,13 @@ class DatasetError(PerceptionError):
     """A dataset folder or drop file is missing, of another format version, corrupt, truncated or foreign."""
 
 
-def _current_umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _current_umask()
-
-
 # --- atomic files ---------------------------------------------------------------------------------------------------
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def atomic_write_bytes(path: Path, writer) -> None:
-    """Write `path` through a temporary file in the same folder: `writer(file)` fills it, then fsync + os.replace.
-
-    A crash leaves either the old file, no file, or a `*.tmp` file (removed by `remove_temp_files`), never a
-    half-written `path`.
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600 files; datasets are meant to be shared
-        with os.fdopen(fd, "wb") as f:
-            writer(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
+    """Write `path` durably and atomically (`rig.files.atomic_output`, fsync'd): `writer(file)` fills a temporary
+    sibling, which then replaces `path`. A crash leaves the old file, no file, or a temporary file (removed by
+    `remove_temp_files`), never a half-written `path`; the file gets the umask's mode (datasets are shared)."""
+    with atomic_output(path, durable=True) as tmp, open(tmp, "wb") as f:
+        writer(f)
 
 
 def atomic_write_json(path: Path, data: Any) -> None:
@@ -137,13 +98,8 @@ def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_bytes(path, lambda f: f.write(text.encode()))
 
 
-def is_temp_name(name: str) -> bool:
-    """True for the name of an `atomic_write_bytes` temporary file (`.<name>.<random>.tmp`)."""
-    return name.startswith(".") and name.endswith(".tmp")
-
-
 def remove_temp_files(folder: Path) -> int:
-    """Delete leftovers of interrupted atomic writes (`.*.tmp`, see `is_temp_name`) in `folder` (not its sub-folders);
+    """Delete leftovers of interrupted atomic writes (`rig.files.is_temp_name`) in `folder` (not its sub-folders);
     returns how many."""
     n = 0
     if folder.is_dir():
