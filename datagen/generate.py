@@ -127,20 +127,26 @@ def software_info() -> dict:
     return info
 
 
+FINGERPRINT_TREES = (("sim", "**/*.py"), ("rig", "*.py"), ("robots", "**/*"), ("scenarios", "*.yaml"))
+"""The source trees that shape a drop, as (folder, glob) under the project root."""
+FINGERPRINT_FILES = ("perception/vision/tracking.py", "perception/vision/trajectory.py",
+                     "perception/vision/calibration.py", "perception/audio/features.py", "perception/data/format.py",
+                     "datagen/generate.py")
+"""The perception and generation modules that shape a drop file (a test checks that each exists)."""
+
+
 def code_fingerprint() -> str:
-    """sha256 (16 hex digits) over the source files that shape a drop: sim/, robots/, scenarios/ and the perception
-    modules used by the generator (paths and contents, sorted)."""
+    """sha256 (16 hex digits) over the source files that shape a drop: `FINGERPRINT_TREES` and `FINGERPRINT_FILES`
+    (paths and contents, sorted)."""
     import hashlib
 
     root = Path(__file__).resolve().parent.parent
-    files = []
-    for sub, pattern in (("sim", "**/*.py"), ("robots", "**/*"), ("scenarios", "*.yaml")):
+    files = [root / f for f in FINGERPRINT_FILES]
+    for sub, pattern in FINGERPRINT_TREES:
         files += [p for p in (root / sub).glob(pattern) if p.is_file() and "__pycache__" not in p.parts]
-    files += [root / "perception" / f"{m}.py" for m in ("tracking", "trajectory", "calibration", "audio_features",
-                                                          "dataset_format", "dataset_generate")]
     h = hashlib.sha256()
     for p in sorted(set(files)):
-        if p.is_file() and p.suffix not in (".pyc",):
+        if p.suffix != ".pyc":
             h.update(str(p.relative_to(root)).encode() + b"\0")
             h.update(p.read_bytes())
     return h.hexdigest()[:16]

@@ -24,8 +24,8 @@ import sys
 import time
 from pathlib import Path
 
-from rig.cli import IMAGE_SUFFIXES, CliError, Parser, check_output_dir, check_output_file, fail, non_negative_int, \
-    os_error_text, positive_int
+from rig.cli import (IMAGE_SUFFIXES, CliError, Parser, check_output_dir, check_output_file, fail, non_negative_int,
+                     os_error_text, positive_int)
 from rig.seeds import block
 
 PROG = "python -m demo.run"

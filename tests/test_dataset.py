@@ -635,3 +635,15 @@ def test_feature_cache_is_keyed_by_the_drop_files_checksum(small, tmp_path):
     # The original dataset, sharing the cache folder, still gets its own features.
     td3 = DropTorchDataset(small, split=None, features=cfg, cache_dir=cache)
     assert np.array_equal(td3[td3.seeds.index(seed)]["audio"].numpy(), first) and td3.cache_hits == 1
+
+
+def test_the_code_fingerprint_covers_files_that_exist_and_changes_with_them(tmp_path, monkeypatch):
+    """A module moved or renamed must not drop out of the fingerprint unnoticed."""
+    root = Path(dataset_generate.__file__).resolve().parents[1]
+    for name in dataset_generate.FINGERPRINT_FILES:
+        assert (root / name).is_file(), name
+    for sub, pattern in dataset_generate.FINGERPRINT_TREES:
+        assert any((root / sub).glob(pattern)), sub
+    before = dataset_generate.code_fingerprint()
+    monkeypatch.setattr(dataset_generate, "FINGERPRINT_FILES", dataset_generate.FINGERPRINT_FILES[:-1])
+    assert dataset_generate.code_fingerprint() != before
