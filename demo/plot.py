@@ -51,7 +51,7 @@ def plot_topdown(path, scenario, results, title: str = "") -> Path:
     ax.set_xlabel("world x (m)")
     ax.set_ylabel("world y (m)")
     ax.set_title(title or f"{scenario.name}: {len(results)} trials")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+    ax.legend(loc="best", fontsize=7, framealpha=0.8)
     path = Path(path)
     from rig.files import atomic_output
 
