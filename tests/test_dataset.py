@@ -10,10 +10,8 @@ import errno
 import json
 import re
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,7 @@ from perception.data.format import DROP_KEYS, drop_filename, write_drop_file
 import perception.dataset as dataset_cli
 from perception.dataset import FORMAT_VERSION, DatasetError, array_checksum, make_split, open_dataset, read_drop_file
 from rig.files import is_temp_name
+from tests.processes import interrupt_when, start_interruptible
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNT = 6
@@ -119,23 +118,14 @@ def test_ctrl_c_exits_cleanly_and_resume_equals_uninterrupted(small, tmp_path):
     (out / ".dataset.json.k1ll3d.tmp").write_text('{"format": "dropfi')
     args = [sys.executable, "-m", "perception.dataset", "generate", "--scenario", SCENARIO, "--count", str(COUNT),
             "--seed", "0", "--out", str(out), "--workers", "1", "--quiet"]
-    # A shell starts background jobs with SIGINT ignored, and a child inherits that: restore the default in the
-    # child so that the test does not depend on how pytest itself was started.
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        t0 = time.time()
-        while time.time() - t0 < 120:
-            n = len(list((out / "rejected").glob("*.json"))) + len(list((out / "drops").glob("*.npz"))) \
-                if out.exists() else 0
-            if n >= 2 or proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    proc = start_interruptible(args, ROOT)
+
+    def two_seeds_done() -> bool:
+        if not out.exists():
+            return False
+        return len(list((out / "rejected").glob("*.json"))) + len(list((out / "drops").glob("*.npz"))) >= 2
+
+    _, err = interrupt_when(proc, two_seeds_done, wait_s=120, exit_timeout_s=60)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert "run the same command again to resume" in err

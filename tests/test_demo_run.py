@@ -179,24 +179,15 @@ def test_verbose_prints_every_step(tmp_path, capsys):
 
 
 def test_ctrl_c_keeps_the_finished_trials_in_an_incomplete_report(tmp_path):
-    import signal
+    from tests.processes import interrupt_when, start_interruptible
 
     report = tmp_path / "r.json"
-    proc = subprocess.Popen([sys.executable, "-m", "demo.run", "unreachable", "--trials", "5", "--predictor",
-                             "search-only", "--report", str(report), "--quiet"], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and proc.poll() is None:
-            if report.exists() and len(json.loads(report.read_text())["trials"]) >= 1:
-                break
-            time.sleep(0.2)
-        assert proc.poll() is None, "the run ended before it could be interrupted"
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    proc = start_interruptible([sys.executable, "-m", "demo.run", "unreachable", "--trials", "5", "--predictor",
+                                "search-only", "--report", report, "--quiet"], ROOT)
+    def one_trial_done() -> bool:
+        return report.exists() and len(json.loads(report.read_text())["trials"]) >= 1
+
+    stdout, stderr = interrupt_when(proc, one_trial_done)
     assert proc.returncode == 130, stderr
     data = json.loads(report.read_text())
     assert data["complete"] is False and data["trials_planned"] == 5 and 1 <= len(data["trials"]) < 5
