@@ -28,7 +28,6 @@ from rig.cli import (IMAGE_SUFFIXES, CliError, Parser, check_output_dir, check_o
                      os_error_text, positive_int)
 from rig.seeds import block
 
-PROG = "python -m demo.run"
 DEFAULT_TRIALS = 20
 """Default trial count: about two minutes on this 2-core machine (about 4-6 s per trial)."""
 DEFAULT_SEED = block("demo").start
@@ -37,7 +36,7 @@ DEFAULT_OUT_ROOT = Path("out") / "demo"
 
 
 def build_parser() -> Parser:
-    p = Parser(prog=PROG, description="Drop and recover: seeded closed-loop trials of a scenario.")
+    p = Parser(prog="python -m demo.run", description="Drop and recover: seeded closed-loop trials of a scenario.")
     p.add_argument("scenario", help="scenario YAML path or bundled name (cube_30cm, unreachable, off_table, ...)")
     p.add_argument("--trials", type=positive_int, default=DEFAULT_TRIALS, help="number of trials")
     p.add_argument("--seed", type=non_negative_int, default=DEFAULT_SEED,

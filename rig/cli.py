@@ -38,10 +38,9 @@ def os_error_text(exc: OSError) -> str:
     return reason[0].lower() + reason[1:] if reason else "input/output error"
 
 
-def fail(message, prog: str | None = None) -> int:
-    """Print `message` as one error line on stderr and return exit status 2."""
-    prefix = f"{prog}: " if prog else ""
-    print(f"{prefix}error: {one_line(message)}", file=sys.stderr)
+def fail(message) -> int:
+    """Print `message` as one error line on stderr (`error: ...`) and return exit status 2."""
+    print(f"error: {one_line(message)}", file=sys.stderr)
     return 2
 
 
