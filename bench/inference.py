@@ -41,9 +41,12 @@ def main(argv=None) -> int:
             check_existing_dir(args.checkpoints, "--checkpoints")
             if not any(args.checkpoints.glob("*.pt")):
                 raise CliError(f"--checkpoints {args.checkpoints}: holds no .pt checkpoint")
+    except CliError as exc:
+        return fail(exc)
+    try:
         check_existing_dir(args.data, "--data")
     except CliError as exc:
-        return fail(f"{exc} (datasets: docs/datasets.md)" if "--data" in str(exc) else exc)
+        return fail(f"{exc} (datasets: docs/datasets.md)")
     if args.no_thread_limit:
         import contextlib
 

@@ -93,15 +93,6 @@ class RunPaths:
                 check_output_file(path, option, suffixes)
 
 
-def _display_or_fail(args) -> None:
-    if args.gui:
-        from sim.bullet import display_problem
-
-        problem = display_problem()
-        if problem:
-            raise CliError(f"--gui: {problem}")
-
-
 def _require_rerun():
     try:
         import rerun  # noqa: F401
@@ -119,7 +110,10 @@ def run(args) -> int:
     from recovery.prediction import load_predictor
     from sim.scenario import load_scenario
 
-    _display_or_fail(args)
+    if args.gui:
+        from sim.bullet import require_display
+
+        require_display()
     if args.rerun is not None:
         _require_rerun()
     scenario = load_scenario(args.scenario)
@@ -190,9 +184,9 @@ def run(args) -> int:
             rerun_log.close()
         if events is not None:
             events.close()
-    if interrupted:
-        save_report(complete=False)
     report = build_report(scenario.name, predictor.name, results, args.trials, not interrupted)
+    if interrupted and paths.report is not None:
+        write_report(paths.report, report)              # the trials finished before Ctrl-C, marked incomplete
     print(summary_table(report, results))
     print(f"total wall time {time.perf_counter() - t0:.1f} s")
     if results:

@@ -118,16 +118,25 @@ def _nearest_existing(path: Path) -> Path:
     return p
 
 
+def _write_refusal(folder: Path) -> str | None:
+    """Why no new file can be made in `folder` (the OS's reason in words, found by making and deleting one), or
+    None when one can."""
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        return os_error_text(exc)
+    return None
+
+
 def _check_can_create_in(path: Path, option: str) -> None:
     """Refuse when the folders above `path` cannot hold it: a file on the way, or no right to write."""
     anchor = _nearest_existing(path.parent)
     if not anchor.is_dir():
         raise CliError(f"{option} {path}: {anchor} is a file, not a folder")
-    try:
-        with tempfile.TemporaryFile(dir=anchor):
-            pass
-    except OSError as exc:
-        raise CliError(f"{option} {path}: cannot write in {anchor} ({os_error_text(exc)})") from None
+    refusal = _write_refusal(anchor)
+    if refusal:
+        raise CliError(f"{option} {path}: cannot write in {anchor} ({refusal})")
 
 
 def check_output_file(path, option: str, suffixes: Iterable[str] | None = None) -> Path:
@@ -160,11 +169,9 @@ def check_output_dir(path, option: str) -> Path:
     if p.exists() and not p.is_dir():
         raise CliError(f"{option} {p}: is a file; give a folder")
     if p.is_dir():
-        try:
-            with tempfile.TemporaryFile(dir=p):
-                pass
-        except OSError as exc:
-            raise CliError(f"{option} {p}: cannot write in it ({os_error_text(exc)})") from None
+        refusal = _write_refusal(p)
+        if refusal:
+            raise CliError(f"{option} {p}: cannot write in it ({refusal})")
         return p
     _check_can_create_in(p, option)
     return p

@@ -77,21 +77,30 @@ def display_problem() -> str | None:
     return None
 
 
+def require_display() -> None:
+    """Return when PyBullet's GUI can open here; else raise at once (the commands call it before any work).
+
+    Raises:
+        SimError: `--gui: <display_problem()>`.
+    """
+    problem = display_problem()
+    if problem:
+        from sim.errors import SimError
+
+        raise SimError(f"--gui: {problem}")
+
+
 def connect(gui: bool = False) -> "bullet_client.BulletClient":
     """A new PyBullet client: headless DIRECT by default, the GUI on request.
 
     Raises:
-        SimError: the GUI was asked for and no display can show it (`display_problem`), at once.
+        SimError: the GUI was asked for and no display can show it (`require_display`), at once.
     """
     if gui:
-        problem = display_problem()
-        if problem:
-            from sim.errors import SimError
-
-            raise SimError(f"PyBullet's GUI needs a display: {problem}")
+        require_display()
         return bullet_client.BulletClient(pb.GUI)
     with _quiet_file_descriptors():
         return bullet_client.BulletClient(pb.DIRECT)
 
 
-__all__ = ["pb", "connect"]
+__all__ = ["pb", "connect", "display_problem", "require_display"]

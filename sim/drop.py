@@ -208,12 +208,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-video", action="store_true", help="skip rendering and the videos")
     parser.add_argument("--gui", action="store_true", help="show PyBullet's GUI while simulating (needs a display)")
     args = parser.parse_args(argv)
-    from sim.bullet import display_problem
+    from sim.bullet import require_display
     from sim.export import check_drop_folder, write_drop
 
     try:
-        if args.gui and display_problem():
-            raise CliError(f"--gui: {display_problem()}")
+        if args.gui:
+            require_display()
         check_output_dir(args.out, "--out")
         check_drop_folder(args.out)
         scenario = load_scenario(args.scenario)
