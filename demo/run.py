@@ -16,7 +16,9 @@ dataset uses). With --rerun PATH.rrd (needs the optional extra: pip install 'dro
 also logged for the Rerun viewer.
 
 A user error (unknown scenario or key, bad value, missing checkpoint, an output path that cannot be written, --gui
-without a display) prints one line on stderr and exits with status 2, before any trial runs.
+without a display, a `driver:` whose SDK is not installed, e.g. kortex without Kinova's kortex_api) prints one line on
+stderr and exits with status 2, before any trial runs. The scenario's `driver:` section is resolved through
+`demo.drivers`; the trial itself drives the simulated world, so only `type: pybullet` runs trials today.
 """
 from __future__ import annotations
 
@@ -101,6 +103,19 @@ def _require_rerun():
                        "pip install 'dropfind[rerun]' (or pip install rerun-sdk)") from None
 
 
+def _check_driver(scenario) -> None:
+    """Resolve the scenario's `driver` section through the registry before any trial (an SDK that is missing is
+    one error line). The trial takes its drop from the simulated world, so a real arm cannot run it yet."""
+    if scenario.driver.type == "pybullet":
+        return
+    from demo.drivers import driver_for_scenario
+
+    driver_for_scenario(scenario)       # DriverUnavailable when the vendor SDK is absent; connects to nothing
+    raise CliError(f"driver {scenario.driver.type!r}: demo.run's trial still takes the drop (frames, audio, "
+                   "release) from the simulated world, so it runs on the pybullet driver only; a real arm needs the "
+                   "rig interfaces of issue 15 item 1")
+
+
 def run(args) -> int:
     from tqdm import tqdm
 
@@ -117,6 +132,7 @@ def run(args) -> int:
     if args.rerun is not None:
         _require_rerun()
     scenario = load_scenario(args.scenario)
+    _check_driver(scenario)
     paths = RunPaths(args, scenario.name)
     predictor = load_predictor(args.predictor)
     bar = tqdm(total=args.trials, unit="trial", file=sys.stderr, disable=True if args.quiet else None,

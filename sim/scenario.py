@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from devices.driver_config import DriverConfig
 from rig.charuco import MarkerConfig
 from rig.config import bounded, from_mapping, read_yaml_mapping, to_mapping
 from rig.errors import ConfigError
@@ -205,7 +206,8 @@ class RecoveryConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio."""
+    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio, and
+    the arm driver that runs it."""
 
     name: str = "unnamed"
     description: str = ""
@@ -220,6 +222,7 @@ class Scenario:
     microphones: MicArrayConfig = MicArrayConfig()
     audio: AudioConfig = AudioConfig()
     recovery: RecoveryConfig = RecoveryConfig()
+    driver: DriverConfig = DriverConfig()  # which arm driver runs the rig (devices.driver_config); not a drop's shape
 
     def validate(self) -> None:
         if self.robot not in available_descriptions() and not Path(self.robot).is_file():
