@@ -45,7 +45,7 @@ def make_driver(name: str, *args, **kwargs) -> ArmDriver:
         factory = DRIVERS[name]
     except KeyError:
         raise DriverError(f"driver {name!r} is not registered; valid drivers are "
-                          f"{', '.join(sorted(DRIVERS))}") from None
+                          f"{', '.join(DRIVERS)}") from None
     return factory(*args, **kwargs)
 
 

@@ -64,7 +64,7 @@ def test_a_bad_driver_section_is_one_message_with_the_valid_choices(tmp_path, dr
 
 
 def test_the_registry_refuses_an_unknown_name_with_the_known_ones():
-    with pytest.raises(DriverError, match="driver 'ur5' is not registered; valid drivers are kortex, pybullet"):
+    with pytest.raises(DriverError, match="driver 'ur5' is not registered; valid drivers are pybullet, kortex"):
         make_driver("ur5")
 
 
