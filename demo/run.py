@@ -143,11 +143,15 @@ def run(args) -> int:
         paths.events.parent.mkdir(parents=True, exist_ok=True)
         events = open(paths.events, "w")
     video = rerun_log = None
-    driver_factory = None
+    from demo.drivers import driver_for_scenario
+
+    def driver_factory(world):
+        return driver_for_scenario(scenario, world=world)       # the scenario's driver, through the registry
+
     if paths.video is not None or paths.rerun is not None:
         from demo.video import RecordingDriver
 
-        driver_factory = RecordingDriver
+        driver_factory = RecordingDriver                    # the PyBullet driver that also renders the cameras
     results, interrupted = [], False
     t0 = time.perf_counter()
 

@@ -174,7 +174,7 @@ class KortexDriver(ArmDriver):
             self._send_options.delay_ms = 0
             self._send_options.timeout_ms = 3
             self._set_servoing(api.Base_pb2.SINGLE_LEVEL_SERVOING)
-        except (*api.errors, OSError, TimeoutError) as exc:
+        except Exception as exc:        # whatever the SDK raises for an unreachable arm or a refused login
             self._close_all()
             raise DriverError(f"cannot open a Kortex session with the arm at {o.ip} (TCP {o.tcp_port}, UDP "
                               f"{o.udp_port}) as {o.username!r}: {_one_line(exc)}") from None
@@ -219,10 +219,16 @@ class KortexDriver(ArmDriver):
             raise DriverError("the driver is not connected; call connect() or use it as a context manager")
 
     def _set_servoing(self, mode: int) -> None:
+        """`Base.SetServoingMode`; a refusal is a DriverError."""
         info = self.api.Base_pb2.ServoingModeInformation()
         info.servoing_mode = mode
-        self._base.SetServoingMode(info)
-        self._low_level = mode == self.api.Base_pb2.LOW_LEVEL_SERVOING
+        low = mode == self.api.Base_pb2.LOW_LEVEL_SERVOING
+        try:
+            self._base.SetServoingMode(info)
+        except (*self.api.errors, OSError, TimeoutError) as exc:
+            raise DriverError(f"the arm at {self.options.ip} refused {'low' if low else 'single'}-level servoing: "
+                              f"{_one_line(exc)}") from None
+        self._low_level = low
 
     # --- cyclic frames -----------------------------------------------------------------------------------------
     def _check(self, fb):

@@ -104,3 +104,11 @@ def test_demo_run_with_kortex_api_says_the_trial_needs_the_simulator(tmp_path, m
     assert main([str(path), "--trials", "1", "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: driver 'kortex': demo.run's trial still takes the drop")
+
+
+def test_demo_run_with_an_unknown_driver_type_exits_2_with_the_known_ones(tmp_path, capsys):
+    from demo.run import main
+
+    assert main([str(_scenario_file(tmp_path, {"type": "ur5"})), "--trials", "1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "driver.type: 'ur5' is not a driver; valid types are pybullet, kortex" in err[0]

@@ -194,3 +194,21 @@ def test_without_kortex_api_the_driver_says_how_to_get_it(monkeypatch, gen3):
     monkeypatch.setitem(__import__("sys").modules, "kortex_api", None)       # import kortex_api -> ImportError
     with pytest.raises(DriverUnavailable, match=r"^the kortex driver needs Kinova's kortex_api .* pip install"):
         KortexDriver(gen3, KortexOptions())
+
+
+def test_a_refused_servoing_mode_is_a_driver_error_and_nothing_moves(kortex_rig):
+    rig = kortex_rig()
+    with rig.driver as driver:
+        start = driver.joint_state()
+        traj = MotionPlanner(driver.robot).plan_from(start, start.positions_rad + np.array([0.2, 0, 0, 0, 0, 0, 0]))
+        base_call = rig.arm.base_call
+
+        def refusing(name, payload=None):
+            if name == "SetServoingMode" and payload == fake_kortex.LOW_LEVEL_SERVOING:
+                raise fake_kortex.KServerException("another session holds the arm")
+            return base_call(name, payload)
+
+        rig.arm.base_call = refusing
+        with pytest.raises(DriverError, match="refused low-level servoing: another session holds the arm"):
+            driver.execute(traj)
+        assert rig.arm.refreshes() == [] and rig.arm.mode == fake_kortex.SINGLE_LEVEL_SERVOING
