@@ -129,7 +129,6 @@ class KortexDriver(ArmDriver):
         transport = transport_cls()
         router = api.RouterClient(transport, self.router_errors.append)
         transport.connect(o.ip, port)
-        opened = (transport, router, None)
         try:
             info = api.Session_pb2.CreateSessionInfo()
             info.username = o.username

@@ -148,8 +148,9 @@ def feedback_fault(active_state: int, base_fault_bank_a: int, base_fault_bank_b:
     """
     flags = fault_names(base_fault_bank_a) + tuple(f"bank_b:{n}" for n in fault_names(base_fault_bank_b))
     if int(base_fault_bank_a) & EMERGENCY_STOP_FLAGS:
-        return "estop", f"the emergency stop is engaged ({', '.join(flags)}); release it and clear the faults on " \
-                        "the arm (Kortex ClearFaults) before going on", flags
+        message = (f"the emergency stop is engaged ({', '.join(flags)}); release it and clear the faults on the "
+                   "arm (Kortex ClearFaults) before going on")
+        return "estop", message, flags
     joints = [f"joint_{i + 1} (bank A 0x{a:x}, bank B 0x{b:x})" for i, (a, b) in enumerate(actuator_fault_banks)
               if a or b]
     if flags or joints or int(active_state) == ARMSTATE_IN_FAULT:
