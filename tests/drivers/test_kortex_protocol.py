@@ -212,3 +212,14 @@ def test_a_refused_servoing_mode_is_a_driver_error_and_nothing_moves(kortex_rig)
         with pytest.raises(DriverError, match="refused low-level servoing: another session holds the arm"):
             driver.execute(traj)
         assert rig.arm.refreshes() == [] and rig.arm.mode == fake_kortex.SINGLE_LEVEL_SERVOING
+
+
+def test_ctrl_c_while_the_fingers_move_stops_them_and_the_arm(kortex_rig):
+    rig = kortex_rig()
+    with rig.driver as driver:
+        rig.arm.interrupt_at = rig.arm.frames + 100
+        with pytest.raises(KeyboardInterrupt):
+            driver.close_gripper()
+        assert rig.arm.names()[-2:] == ["SetServoingMode", "Stop"]
+        assert rig.arm.mode == fake_kortex.SINGLE_LEVEL_SERVOING
+        assert 0.0 < rig.arm.gripper < 100.0 and rig.arm.gripper_target == rig.arm.gripper   # stopped part-way
