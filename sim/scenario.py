@@ -263,7 +263,11 @@ class Scenario:
         return dataclasses.replace(self, **sections)
 
     def to_dict(self) -> dict:
-        return to_mapping(self)
+        """The scenario as plain data, as written into manifests and reports: without the driver's password
+        (`devices.driver_config.PASSWORD_ENV` supplies it where the dict is loaded again)."""
+        data = to_mapping(self)
+        data["driver"].pop("password", None)
+        return data
 
 
 def scenarios_dir() -> Path:

@@ -112,3 +112,12 @@ def test_demo_run_with_an_unknown_driver_type_exits_2_with_the_known_ones(tmp_pa
     assert main([str(_scenario_file(tmp_path, {"type": "ur5"})), "--trials", "1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "driver.type: 'ur5' is not a driver; valid types are pybullet, kortex" in err[0]
+
+
+def test_a_password_in_the_scenario_never_reaches_its_dict(tmp_path):
+    """Scenario dicts go into dataset manifests and reports; the password stays in the loaded scenario only."""
+    sc = load_scenario(_scenario_file(tmp_path, {"type": "kortex", "ip": "192.168.1.10", "password": "s3cret"}))
+    assert sc.driver.options().resolved_password() == "s3cret"
+    data = sc.to_dict()
+    assert "password" not in data["driver"] and "s3cret" not in repr(data)
+    assert scenario_from_dict(data).driver.ip == "192.168.1.10"
