@@ -4,13 +4,14 @@ Report layout::
 
     {"scenario": str, "predictor": str, "complete": bool, "trials_planned": int,
      "success_rate": f, "task_success_rate": f, "ask_for_help_rate": f,
-     "trials": [{"seed": int, "outcome": "grasped" | "asked_for_help" | "missed", "reason": str,
-                 "end_error_cm": f, "predicted_end_xy_m": [x, y], "true_end_xy_m": [x, y],
+     "trials": [{"seed": int, "outcome": "grasped" | "asked_for_help" | "missed" | "grasped_unverified",
+                 "reason": str, "end_error_cm": f | null, "predicted_end_xy_m": [x, y], "true_end_xy_m": [x, y] | null,
                  "visible_at_predicted": bool, "looks": int, "wall_s": f, "sim_s": f}]}
 
 `success_rate` counts grasped trials, `task_success_rate` trials whose object was in the wrist image at the first
 look, `ask_for_help_rate` trials that asked for help; each over the trials finished. The demo rewrites the report
-after every trial: `complete` is false until all `trials_planned` have run (an interrupted run keeps its finished
+after every trial: on a rig without ground truth (a real arm) a grasp is "grasped_unverified" and the end error and
+true end are null (unknown). `complete` is false until all `trials_planned` have run (an interrupted run keeps its finished
 trials and stays incomplete).
 """
 from __future__ import annotations
@@ -75,7 +76,8 @@ def summary_table(report: dict, results) -> str:
     lines = [f"scenario {report['scenario']}  predictor {report['predictor']}  trials {n}{of}"]
     if n == 0:
         return lines[0]
-    err = np.array([r.end_error_cm for r in results])
+    err = np.array([r.end_error_cm for r in results], dtype=float)
+    err = err[np.isfinite(err)]           # unknown without ground truth
     wall = np.array([r.wall_s for r in results])
     sim = np.array([r.sim_s for r in results])
     grasp_t = [r.time_to_grasp_s for r in results if r.time_to_grasp_s is not None]
@@ -86,8 +88,10 @@ def summary_table(report: dict, results) -> str:
         ("in view at first look", f"{100 * report['task_success_rate']:.1f} %"),
         ("asked for help", f"{100 * report['ask_for_help_rate']:.1f} %"),
         ("missed (silent)", f"{outcomes.get('missed', 0)}"),
+        ("grasped, not verified (no ground truth)", f"{outcomes.get('grasped_unverified', 0)}"),
         ("ask-for-help reasons", ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "-"),
-        ("end error median / mean / max", f"{np.median(err):.1f} / {err.mean():.1f} / {err.max():.1f} cm"),
+        ("end error median / mean / max", f"{np.median(err):.1f} / {err.mean():.1f} / {err.max():.1f} cm"
+                                          if len(err) else "- (no ground truth)"),
         ("looks median / max", f"{np.median([r.looks for r in results]):.0f} / {max(r.looks for r in results)}"),
         ("time to grasp mean (recovery, sim)", f"{np.mean(grasp_t):.1f} s" if grasp_t else "-"),
         ("wall per trial median", f"{np.median(wall):.2f} s"),

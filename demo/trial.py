@@ -1,18 +1,22 @@
-"""One seeded closed-loop trial: the drop, the recovery, and the metrics from simulation ground truth.
+"""One seeded closed-loop trial through the rig: the drop, the recovery, and the metrics from ground truth if any.
 
-`TrialRunner` owns one world (reused over trials, `DropWorld.reset(seed)` makes each seed reproducible), a PyBullet
-driver, and the recovery's kinematics and motion. `run(seed)`:
+`TrialRunner` owns one rig (`devices.rig.Rig`; by default the simulated rig of the scenario, `demo.rigs.build_rig`,
+whose world is reused over trials: each seed is reproducible) and the recovery's kinematics and motion. `run(seed)`:
 
-1. runs the dataset's drop in the world (`sim.episode_drop.run_episode_drop`) and lets the driver hold the arm until
-   the audio clip is complete (`audio.duration_s` after the release: the robot predicts only then);
-2. builds the robot's observation (`recovery.drop_observation.observe_drop`: tracker, observed track, PCM audio) and the
-   calibration it has (the release camera, the ceiling camera, the microphone positions, the object's rest height);
-3. runs the recovery state machine (`recovery.episode.recover`) through the driver;
-4. measures from the simulator (`sim.episode_truth`), for the report only: the true end position, whether the
-   object is really held, the arm-table contact steps.
+1. drops through the rig (`Rig.prepare(seed)`, `Rig.drop()`: the gripper opens at the release pose while the wrist
+   camera, the ceiling camera and the microphones record the capture window; the simulated rig runs the dataset's
+   seeded drop underneath and returns when the audio clip is complete, the robot predicts only then);
+2. builds the robot's observation from the captured frames and clip (`recovery.drop_observation.observe_drop`:
+   tracker, observed track, PCM audio) and the calibration it has (the release camera, the ceiling camera, the
+   microphone positions, the object's rest height);
+3. runs the recovery state machine (`recovery.episode.recover`) through the rig's driver;
+4. measures through the rig's `GroundTruth` when it has one (the simulated rig), for the report only: the true end
+   position, whether the object is really held, the arm-table contact steps.
 
-The trial's outcome is "grasped" when the recovery reports a grasp and the simulator agrees, "missed" when the
-recovery reports a grasp that the simulator does not confirm (a silent miss), else "asked_for_help".
+The trial's outcome is "grasped" when the recovery reports a grasp and the ground truth agrees, "missed" when the
+recovery reports a grasp that the ground truth does not confirm (a silent miss), else "asked_for_help". A rig without
+ground truth (a real arm) cannot verify a grasp: its outcome is "grasped_unverified", and the end error and true end
+are unknown (NaN here, null in the report; `UNVERIFIED_FIELDS` lists what is not verified).
 """
 from __future__ import annotations
 
@@ -27,14 +31,20 @@ from recovery.episode import ASKED_FOR_HELP, ENVELOPE_VIOLATION, GRASPED, Recove
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
 from recovery.prediction import EndPredictor
+from devices.rig import DropCapture, Rig
 from rig.mic_array import mic_positions_from_mapping
-from sim.episode_drop import run_episode_drop
-from sim.episode_truth import object_held, object_position_m
-from sim.scenario import Scenario
-from sim.world import DropWorld
 
 MISSED = "missed"
-OUTCOMES = (GRASPED, ASKED_FOR_HELP, MISSED)
+GRASPED_UNVERIFIED = "grasped_unverified"
+OUTCOMES = (GRASPED, ASKED_FOR_HELP, MISSED, GRASPED_UNVERIFIED)
+UNVERIFIED_FIELDS = ("outcome (grasped_unverified: the gripper's word only)", "end_error_cm", "true_end_xy_m",
+                     "held_height_m", "table_contact_steps", "true_path_xy_m")
+"""What a trial on a rig without ground truth cannot verify (its report marks them)."""
+
+
+def _nan_to_none(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
 
 
 @dataclass
@@ -81,10 +91,11 @@ class TrialResult:
 
     def report_entry(self) -> dict:
         """The per-trial entry of the JSON report (exactly the issue's keys)."""
+        true_end = [float(v) for v in self.true_end_xy_m]
         return {"seed": int(self.seed), "outcome": self.outcome, "reason": self.reason,
-                "end_error_cm": float(self.end_error_cm),
+                "end_error_cm": _nan_to_none(self.end_error_cm),
                 "predicted_end_xy_m": [float(v) for v in self.predicted_end_xy_m],
-                "true_end_xy_m": [float(v) for v in self.true_end_xy_m],
+                "true_end_xy_m": true_end if np.all(np.isfinite(true_end)) else None,
                 "visible_at_predicted": bool(self.visible_at_predicted), "looks": int(self.looks),
                 "wall_s": float(self.wall_s), "sim_s": float(self.sim_s)}
 
@@ -98,90 +109,120 @@ def robot_calibration(scenario: Scenario, release_camera, ceiling_camera) -> Cal
 
 
 class TrialRunner:
-    """Runs seeded trials of one scenario with one predictor in one world.
+    """Runs seeded trials of one scenario with one predictor on one rig.
 
     Args:
         scenario: the validated scenario.
         predictor: where the recovery looks first.
-        gui: show PyBullet's GUI.
+        gui: show PyBullet's GUI (simulated rig).
         echo: receives each event's readable line (e.g. `print`), or None.
         events_jsonl: an open text stream for the events' JSON lines, or None.
-        driver_factory: builds the driver from the world (default `PyBulletDriver(world)`; the video recorder
-            passes a recording driver).
+        driver_factory: builds the simulated rig's driver from the world (default `PyBulletDriver(world)`; the video
+            recorder passes a recording driver).
+        rig: the rig to run on (default: `demo.rigs.build_rig(scenario, ...)`); the runner closes it.
+
+    Attributes:
+        rig, driver: the rig and its arm driver. world: the simulated rig's world, or None on a real rig.
+        last_capture, last_observation: the last drop's sensor capture and observation. last_record: the simulated
+        rig's last drop record (videos), or None.
     """
 
-    def __init__(self, scenario: Scenario, predictor: EndPredictor, gui: bool = False, echo=None,
-                 events_jsonl=None, driver_factory=None):
-        from sim.pybullet_arm import PyBulletDriver
+    def __init__(self, scenario, predictor: EndPredictor, gui: bool = False, echo=None,
+                 events_jsonl=None, driver_factory=None, rig: Rig | None = None):
+        from demo.rigs import build_rig
 
         self.scenario = scenario
         self.predictor = predictor
         self.echo = echo
         self.events_jsonl = events_jsonl
-        self.world = DropWorld(scenario, gui=gui)
+        self.rig = rig if rig is not None else build_rig(scenario, gui=gui, driver_factory=driver_factory)
+        self.world = getattr(self.rig, "world", None)
         try:
-            self.driver = (driver_factory or PyBulletDriver)(self.world)
-            self.kinematics = Kinematics(self.world.robot, self.driver.envelope)
+            self.driver = self.rig.driver
+            self.kinematics = Kinematics(self.driver.robot, self.driver.envelope)
             self.rest_height_m = rest_height_of(scenario.to_dict()["object"])
         except BaseException:
-            self.world.close()
+            self.close()
             raise
-        self.last_record = None
+        self.last_capture: DropCapture | None = None
         self.last_observation: DropObservation | None = None
+
+    @property
+    def last_record(self):
+        return getattr(self.rig, "last_record", None)
+
+    def _on_drop(self, record) -> None:
+        recorder = getattr(self.driver, "recorder", None)
+        if recorder is not None:
+            recorder.add_drop(record)
+            recorder.active = True
 
     def run(self, seed: int) -> TrialResult:
         """Run trial `seed` (see the module docstring)."""
         t0 = time.perf_counter()
-        sc, world, driver = self.scenario, self.world, self.driver
-        self.last_record = self.last_observation = None     # at most one drop's frames alive at a time
-        record = run_episode_drop(world, seed)
-        self.last_record = record
-        true_end = np.asarray(record.end_position_m, dtype=float)
+        sc, rig, driver = self.scenario, self.rig, self.driver
+        truth_src = rig.ground_truth
+        self.last_capture = self.last_observation = None     # at most one drop's frames alive at a time
+        if hasattr(rig, "on_drop"):
+            rig.on_drop = self._on_drop
         recorder = getattr(driver, "recorder", None)
-        if recorder is not None:
-            recorder.add_drop(record)
-            recorder.active = True
-        driver.connect()
         try:
-            wait = sc.audio.duration_s - world.time_s
-            if wait > 0:
-                driver.wait(wait)
+            rig.prepare(seed)
+            capture = rig.drop()
+            self.last_capture = capture
             q_release = driver.joint_state().positions_rad
-            release_xy = self.kinematics.frame_xy_m(q_release, world.robot.grasp_frame)
-            calib = robot_calibration(sc, record.release_camera, record.ceiling_camera)
-            obs = observe_drop(record.wrist_frames, record.frame_times_s, record.audio.samples,
-                               record.audio.sample_rate, calib, release_xy)
+            release_xy = self.kinematics.frame_xy_m(q_release, driver.robot.grasp_frame)
+            calib = robot_calibration(sc, capture.release_camera, capture.ceiling_camera)
+            audio = capture.audio
+            obs = observe_drop(capture.wrist.images, capture.wrist.times_s,
+                               None if audio is None else audio.samples,
+                               48000 if audio is None else audio.sample_rate, calib, release_xy)
             self.last_observation = obs
             log = EventLog(jsonl=self.events_jsonl, echo=self.echo, trial=int(seed))
             mover = Mover(driver)
             outcome = recover(driver, self.predictor, obs, sc.table, sc.recovery, self.kinematics, mover, log)
-            truth = object_held(world, self.rest_height_m, 0.5 * sc.recovery.lift_height_m)
+            held = (truth_src.object_held(self.rest_height_m, 0.5 * sc.recovery.lift_height_m)
+                    if truth_src is not None else None)
         finally:
-            driver.disconnect()
+            rig.disconnect()
             if recorder is not None:
                 recorder.active = False
+        nan2 = np.full(2, np.nan)
+        if truth_src is not None:
+            drop_truth = truth_src.last_drop()
+            true_end = np.asarray(drop_truth.end_position_m, dtype=float)[:2].copy()
+            true_path = np.asarray(drop_truth.position_m)[:, :2].copy()
+            contacts = truth_src.arm_table_contact_steps()
+            final_pos = truth_src.object_position_m().tolist()
+        else:
+            true_end, true_path, contacts, final_pos = nan2, None, 0, None
         if outcome.outcome == GRASPED:
-            result = GRASPED if truth.held else MISSED
+            result = (GRASPED if held.held else MISSED) if held is not None else GRASPED_UNVERIFIED
         else:
             result = ASKED_FOR_HELP
         target = np.asarray(outcome.target_xy_m, dtype=float)
         pred_path = None
         if outcome.prediction is not None and outcome.prediction.trajectory_px is not None:
             pred_path = calib.wrist_px_to_xy(outcome.prediction.trajectory_px)
+        world = self.world
+        sim_s = float(world.time_s) if world is not None else time.perf_counter() - t0   # a real arm: real time
         return TrialResult(
             seed=int(seed), outcome=result, reason=outcome.reason if result != MISSED else "not_held",
-            end_error_cm=float(100 * np.linalg.norm(target - true_end[:2])), predicted_end_xy_m=target,
-            true_end_xy_m=true_end[:2].copy(), visible_at_predicted=bool(outcome.visible_at_predicted),
-            looks=int(outcome.looks), wall_s=time.perf_counter() - t0, sim_s=float(world.time_s),
-            stepped_s=float(world.steps * sc.physics.time_step_s), table_contact_steps=int(driver.table_contact_steps),
-            envelope_violations=int(outcome.reason == ENVELOPE_VIOLATION), held_height_m=truth.height_m,
-            lost=obs.lost, recovery=outcome, true_path_xy_m=record.position_m[:, :2].copy(),
+            end_error_cm=float(100 * np.linalg.norm(target - true_end)), predicted_end_xy_m=target,
+            true_end_xy_m=true_end, visible_at_predicted=bool(outcome.visible_at_predicted),
+            looks=int(outcome.looks), wall_s=time.perf_counter() - t0, sim_s=sim_s,
+            stepped_s=float(world.steps * sc.physics.time_step_s) if world is not None else 0.0,
+            table_contact_steps=int(contacts),
+            envelope_violations=int(outcome.reason == ENVELOPE_VIOLATION),
+            held_height_m=held.height_m if held is not None else float("nan"),
+            lost=obs.lost, recovery=outcome, true_path_xy_m=true_path,
             predicted_path_xy_m=pred_path, release_xy_m=release_xy,
-            time_to_grasp_s=(outcome.end_s - outcome.start_s) if result == GRASPED else None,
-            extra={"message": outcome.message, "final_object_position_m": object_position_m(world).tolist()})
+            time_to_grasp_s=(outcome.end_s - outcome.start_s) if result in (GRASPED, GRASPED_UNVERIFIED) else None,
+            extra={"message": outcome.message, "final_object_position_m": final_pos,
+                   "unverified": [] if truth_src is not None else list(UNVERIFIED_FIELDS)})
 
     def close(self) -> None:
-        self.world.close()
+        self.rig.close()
 
     def __enter__(self) -> "TrialRunner":
         return self
@@ -190,4 +231,4 @@ class TrialRunner:
         self.close()
 
 
-__all__ = ["MISSED", "OUTCOMES", "TrialResult", "TrialRunner", "robot_calibration"]
+__all__ = ["MISSED", "GRASPED_UNVERIFIED", "UNVERIFIED_FIELDS", "OUTCOMES", "TrialResult", "TrialRunner", "robot_calibration"]

@@ -6,26 +6,10 @@ it). The arm-table contact count is the PyBullet driver's own (`PyBulletDriver.t
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from devices.ground_truth import HeldTruth   # the `GroundTruth` interface's type (sim.rig.SimGroundTruth)
 from sim.world import DropWorld
-
-
-@dataclass(frozen=True)
-class HeldTruth:
-    """Whether the object is held, from the simulator.
-
-    Attributes:
-        held: both fingers touch the object and its centre is at least `min_lift_m` above its rest height.
-        height_m: the object's centre height above the table top (m).
-        fingers_touching: how many fingers touch the object (0, 1 or 2).
-    """
-
-    held: bool
-    height_m: float
-    fingers_touching: int
 
 
 def object_position_m(world: DropWorld) -> np.ndarray:
