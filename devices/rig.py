@@ -179,11 +179,23 @@ class Rig:
             remaining = win.record_s - (self.clock() - t_release)
             if remaining > 0:
                 self.driver.wait(remaining)
-        finally:
-            clips = [cam.stop_recording() for cam in self.cameras]
-            audio = self.mics.stop() if self.mics is not None else None
+        except BaseException:
+            self.stop_recordings_quietly()       # the error (or Ctrl-C) propagates, not a complaint about frames
+            raise
+        clips = [cam.stop_recording() for cam in self.cameras]
+        audio = self.mics.stop() if self.mics is not None else None
         return self.cut(clips[0], clips[1] if len(clips) > 1 else None, audio, release_camera, ceiling_camera,
                         t_release)
+
+    def stop_recordings_quietly(self) -> None:
+        """Stop every recording after a failed drop, ignoring what they say (nothing of the drop is kept)."""
+        for dev, stop in [(c, c.stop_recording) for c in self.cameras] + [(self.mics, getattr(self.mics, "stop", None))]:
+            if dev is None:
+                continue
+            try:
+                stop()
+            except DeviceError:
+                pass
 
     def cut(self, wrist: FrameClip, ceiling: FrameClip | None, audio: AudioClip | None,
             release_camera: PinholeCamera, ceiling_camera: PinholeCamera | None, t_release: float,

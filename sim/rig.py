@@ -201,9 +201,11 @@ class SimRig(Rig):
             wait = self.world.scenario.audio.duration_s - self.world.time_s
             if wait > 0:
                 self.driver.wait(wait)
-        finally:
-            wrist, ceiling = self.wrist_camera.stop_recording(), self.ceiling_camera.stop_recording()
-            audio = self.mics.stop()
+        except BaseException:
+            self.stop_recordings_quietly()       # the error (or Ctrl-C) propagates, not a complaint about frames
+            raise
+        wrist, ceiling = self.wrist_camera.stop_recording(), self.ceiling_camera.stop_recording()
+        audio = self.mics.stop()
         return self.cut(wrist, ceiling, audio, record.release_camera, record.ceiling_camera, 0.0,
                         audio_start_s=audio.start_time_s)
 

@@ -1,0 +1,85 @@
+"""`python -m demo.record` on the simulated rig: its drops are the generator's drops (same seeds, same arrays), load
+through the public dataset reader, train, and are accepted by `perception.finetune --data`."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import TINY_SEED
+
+COUNT = 3
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    from demo.record import main
+
+    out = tmp_path_factory.mktemp("rec") / "recorded"
+    assert main(["cube_30cm", "--drops", str(COUNT), "--out", str(out), "--seed", str(TINY_SEED), "--quiet"]) == 0
+    return out
+
+
+def test_recorded_drops_are_the_generated_drops(recorded, tiny_dataset):
+    """The tiny dataset was generated from the same base seed: its first drops are the recorded ones, array for
+    array (truth fields included: the sim rig's ground truth is the generator's record)."""
+    from perception.data.format import open_dataset
+
+    rec, gen = open_dataset(recorded), open_dataset(tiny_dataset)
+    assert len(rec) == COUNT
+    rejected = sorted(r["seed"] for r in gen.rejected() if r["seed"] < max(int(d.seed) for d in rec))
+    for drop in rec:
+        ref = gen.load(int(drop.seed))
+        assert sorted(drop.keys()) == sorted(ref.keys())
+        for key in drop.keys():
+            if key == "split":            # the folder's split, not a drop array (3 vs 10 drops)
+                continue
+            a, b = np.asarray(drop[key]), np.asarray(ref[key])
+            assert a.dtype == b.dtype and a.shape == b.shape, key
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), f"seed {drop.seed}: {key} differs"
+    assert sorted(r["seed"] for r in rec.rejected()) == rejected          # the same seeds excluded
+    assert rec.calibration.to_dict() == gen.calibration.to_dict()
+
+
+def test_recorded_observations_match_and_train(recorded, tiny_dataset):
+    from perception.data.observation import ObservationDataset
+    from perception.learning.training import Recipe, TrainData, fit
+    from perception.models.networks import MultimodalModel, reference_point
+
+    rec = ObservationDataset(recorded, "train")
+    gen = ObservationDataset(tiny_dataset)
+    for i in range(len(rec)):
+        o = rec.observation(i)
+        j = gen.drops.index_of(int(rec.drops[i].seed))
+        g = gen.observation(j)
+        np.testing.assert_array_equal(o.audio, g.audio)
+        np.testing.assert_array_equal(o.observed_px, g.observed_px)
+    model = MultimodalModel(ref_xy=reference_point(rec.observed_px(), rec.calibration),
+                            normalizer=rec.drops.normalizer)
+    data = TrainData.load(rec, model, False)
+    res = fit(model, data, None, Recipe(epochs=1, batch_size=1), progress=False)
+    assert np.isfinite(res.log[0]["train_loss"])
+
+
+def test_a_second_run_resumes_and_the_folder_is_checked(recorded, tmp_path):
+    from demo.record import main
+
+    before = {p.name: p.stat().st_mtime_ns for p in (recorded / "drops").iterdir()}
+    assert main(["cube_30cm", "--drops", str(COUNT), "--out", str(recorded), "--seed", str(TINY_SEED),
+                 "--quiet"]) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in (recorded / "drops").iterdir()} == before   # nothing redone
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("x")
+    r = subprocess.run([sys.executable, "-m", "demo.record", "cube_30cm", "--drops", "1", "--out",
+                        str(tmp_path / "junk")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: ")
+
+
+def test_finetune_accepts_a_recorded_folder(recorded):
+    """`perception.finetune --data DIR` reads the recording (the command's argument check, without training)."""
+    r = subprocess.run([sys.executable, "-m", "perception.finetune", "--data", str(recorded), "--checkpoint",
+                        "checkpoints/b3.pt", "--folds", "2", "--epochs", "1", "--no-progress"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
