@@ -45,17 +45,18 @@ def test_recorded_drops_are_the_generated_drops(recorded, tiny_dataset):
 
 def test_recorded_observations_match_and_train(recorded, tiny_dataset):
     from perception.data.observation import ObservationDataset
-    from perception.learning.training import Recipe, TrainData, fit
-    from perception.models.networks import MultimodalModel, reference_point
+    from perception.learning.training import Recipe, TrainData, fit, reference_point
+    from perception.models.networks import MultimodalModel
 
-    rec = ObservationDataset(recorded, "train")
+    every = ObservationDataset(recorded)
     gen = ObservationDataset(tiny_dataset)
-    for i in range(len(rec)):
-        o = rec.observation(i)
-        j = gen.drops.index_of(int(rec.drops[i].seed))
-        g = gen.observation(j)
+    assert len(every) == COUNT
+    for i, seed in enumerate(every.seeds):
+        o = every.observation(i)
+        g = gen.observation(gen.seeds.index(seed))
         np.testing.assert_array_equal(o.audio, g.audio)
         np.testing.assert_array_equal(o.observed_px, g.observed_px)
+    rec = ObservationDataset(recorded, "train")
     model = MultimodalModel(ref_xy=reference_point(rec.observed_px(), rec.calibration),
                             normalizer=rec.drops.normalizer)
     data = TrainData.load(rec, model, False)
