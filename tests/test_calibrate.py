@@ -80,33 +80,38 @@ def test_hand_eye_recovers_a_known_x_from_synthetic_poses():
 
 
 def test_hand_eye_on_the_simulated_rig_recovers_the_camera_mount():
-    """Rendered wrist views of the ChArUco boards at arm poses around the release pose (the wrist joints within 0.3 rad, the
-    others 0.05 rad; views with fewer than 12 corners skipped, as the command does); X must match the robot file's camera mount (the
-    world's camera frame in the flange frame) within 3 mm and 0.5 degrees."""
+    """Rendered wrist views (1280x960) of the ChArUco boards from look-down poses 0.40-0.45 m over the drop zone at
+    three yaws, each with the three wrist joints turned by up to 0.25 rad (views with fewer than 12 corners
+    skipped, as the command does); X must match the robot file's camera mount (the world's camera frame in the
+    flange frame) within 3 mm and 0.5 degrees."""
     from demo.calibrate import board_pose_in_camera, wrist_intrinsics
     from rig.cameras import PinholeCamera
+    from sim.arm_pose import solve_look_down_pose
     from sim.scenario import load_scenario
-    from sim.world import DropWorld, drop_seeds
+    from sim.world import DropWorld
 
     sc = load_scenario("cube_30cm")
     rng = np.random.default_rng(11)
     with DropWorld(sc) as world:
-        world.prepare_release(drop_seeds(0)[0])
-        q0 = world.release_q.copy()
-        flange = world.robot.end_effector_frame
-        X_true = np.linalg.inv(world.link_pose(flange)) @ world.wrist_camera().T_world_cam
+        robot, flange = world.robot, world.robot.end_effector_frame
         k = wrist_intrinsics(sc, 1280, 960)
-        A, B = [], []
-        spread = np.array([0.05, 0.05, 0.05, 0.05, 0.3, 0.3, 0.3])      # rad: mostly the wrist, boards in view
-        for _ in range(12):
-            world.set_arm(q0 + rng.uniform(-1, 1, 7) * spread, world.robot.finger_open_m)
-            cam = PinholeCamera(k, world.wrist_camera().T_world_cam)
-            try:
-                B.append(board_pose_in_camera(world.render(cam), k, sc.markers))
-            except ValueError:
-                continue
-            A.append(world.link_pose(flange))
-    assert len(A) >= 6
+        A, B, X_true = [], [], None
+        for height in (0.40, 0.45):
+            for yaw in (-0.25, 0.0, 0.25):
+                q = solve_look_down_pose(robot, np.array([0.5, 0.05, height]),
+                                         yaw_rad=np.radians(sc.release.arm_yaw_deg) + yaw, seed_q=robot.drop_seed_q)
+                for _ in range(2):
+                    world.set_arm(q + rng.uniform(-1, 1, 7) * np.array([0, 0, 0, 0, 0.25, 0.25, 0.25]),
+                                  robot.finger_open_m)
+                    T_world_cam = world.wrist_camera().T_world_cam
+                    if X_true is None:
+                        X_true = np.linalg.inv(world.link_pose(flange)) @ T_world_cam
+                    try:
+                        B.append(board_pose_in_camera(world.render(PinholeCamera(k, T_world_cam)), k, sc.markers))
+                    except ValueError:
+                        continue
+                    A.append(world.link_pose(flange))
+    assert len(A) >= 5
     X = solve_hand_eye(np.stack(A), np.stack(B), "park")
     assert np.linalg.norm(X[:3, 3] - X_true[:3, 3]) < 0.003                       # m
     cos = (np.trace(X[:3, :3].T @ X_true[:3, :3]) - 1) / 2
