@@ -191,3 +191,38 @@ def test_without_sounddevice_the_array_says_how_to_install_it():
             "try:\n    SoundDeviceMicArray().start()\nexcept MicrophoneError as e:\n    print(e)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "pip install sounddevice" in r.stdout and r.stdout.count("\n") == 1
+
+
+def test_a_sensors_section_is_checked_and_a_missing_sounddevice_is_one_clear_error():
+    """sounddevice is not installed here (and is blocked in case it is): asking for it fails before any device opens;
+    unknown types and keys name the valid ones."""
+    code = r'''
+import sys
+sys.modules["sounddevice"] = None
+import numpy as np
+from demo.rigs import real_sensors_from_config
+from devices.errors import DeviceError
+from sim.scenario import load_scenario
+sc = load_scenario("cube_30cm")
+cam = {"type": "rtsp", "ip": "192.168.1.10", "T_flange_cam": np.eye(4).tolist()}
+for section in ({"wrist_camera": cam, "microphones": {"type": "sounddevice"}},
+                {"wrist_camera": {**cam, "type": "usb"}, "microphones": {"type": "none"}},
+                {"wrist_camera": cam, "microphones": {"type": "none", "rate": 1}},
+                {"wrist_camera": cam, "microphones": {"type": "none"}, "lidar": {}}):
+    try:
+        real_sensors_from_config(section, sc, lambda: np.eye(4))
+        print("accepted")
+    except DeviceError as e:
+        print(e)
+camera, mics, offset = real_sensors_from_config({"wrist_camera": cam, "microphones": {"type": "none"},
+                                                 "av_offset_s": 0.02}, sc, lambda: np.eye(4))
+print(camera.url, mics, offset, camera.intrinsics.width)
+'''
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    lines = [l for l in r.stdout.splitlines() if not l.startswith("argv")]
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "pip install sounddevice" in lines[0]
+    assert "valid types are rtsp" in lines[1]
+    assert "unknown key 'rate'" in lines[2] and "valid keys are buffer_s, device, type" in lines[2]
+    assert "unknown key 'lidar'" in lines[3]
+    assert lines[4].startswith("rtsp://192.168.1.10/color None 0.02 ")
