@@ -10,9 +10,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CLIS = ["demo.run", "sim.drop", "sim.drop_stats", "perception.dataset", "perception.train", "perception.evaluate",
+CLIS = ["demo.run", "demo.record", "demo.calibrate", "sim.drop", "sim.drop_stats", "perception.dataset", "perception.train", "perception.evaluate",
         "perception.finetune", "perception.ensemble", "perception.models.b6"]
-SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": []}
+SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": [],
+               "demo.calibrate": ["sync", "hand-eye"]}
 BENCHES = ["sim_throughput", "dataset_throughput", "inference", "training", "episode", "soak", "cli_help"]
 HEAVY = ("torch", "pybullet", "pinocchio", "numba", "sklearn", "scipy.signal", "matplotlib", "cv2")
 
