@@ -448,8 +448,9 @@ def _check_new_dataset_folder(out: Path) -> None:
 
 
 def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: GenerationOptions,
-                   scenario_arg: str, log=print) -> dict:
-    """Create or check the output folder and its manifest; returns the manifest (calibrating a new dataset).
+                   scenario_arg: str, log=print, calibrate=None) -> dict:
+    """Create or check the output folder and its manifest; returns the manifest (calibrating a new dataset with
+    `calibrate(scenario)`, default `calibrate_dataset`: `demo.record` passes its rig's own calibration).
 
     Raises:
         GenerationConflict: the folder holds another dataset (other scenario, base seed, settings or format), or a
@@ -504,7 +505,7 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
         return manifest
     _check_new_dataset_folder(out)
     log(f"calibrating the cameras of scenario {scenario.name!r} at the release pose ...")
-    cal = calibrate_dataset(scenario)
+    cal = (calibrate or calibrate_dataset)(scenario)
     c = cal["calibration"]
     log(f"  {c['common_corners']} common ChArUco corners (wrist boards {c['wrist_boards']}, ceiling boards "
         f"{c['ceiling_boards']}), rms {c['rms_px']:.3f} wrist px")

@@ -89,6 +89,37 @@ def ceiling_truth(scenario, capture, rest_height_m: float):
     return DropTruth(capture.wrist.times_s, xyz, quat, None, not on_table, False, ())
 
 
+def rig_calibration(rig, markers) -> dict:
+    """The manifest's `calibration` and `cameras` sections from the rig's own cameras: one still of each
+    (`Camera.still`), the arm at the release pose, the ChArUco corners both see mapped by a homography
+    (`perception.vision.calibration`), rescaled to the cameras' frame (tracking) resolution. A rig without ground
+    truth records with this.
+
+    Raises:
+        perception.errors.CalibrationError: fewer than 4 corners common to both frames (the message says how many).
+    """
+    from datagen.generate import _camera_dict
+    from perception.vision.calibration import calibrate_from_detections, detect_charuco_corners
+
+    (w_frame, _), (c_frame, _) = rig.wrist_camera.still(), rig.ceiling_camera.still()
+    w_det = detect_charuco_corners(w_frame.image_rgb, markers, "wrist still")
+    c_det = detect_charuco_corners(c_frame.image_rgb, markers, "ceiling still")
+    wk, ck = rig.wrist_camera.intrinsics, rig.ceiling_camera.intrinsics
+    mapping = calibrate_from_detections(w_det, c_det).rescaled((wk.width, wk.height), (ck.width, ck.height))
+    calibration = {
+        "mapping": mapping.to_dict(),
+        "wrist_corners": len(w_det), "wrist_boards": list(w_det.boards),
+        "ceiling_corners": len(c_det), "ceiling_boards": list(c_det.boards),
+        "common_corners": int(len(np.intersect1d(w_det.ids, c_det.ids))),
+        "rms_px": mapping.rms_px, "max_error_px": mapping.max_error_px,
+        "note": "from one still of each of the rig's cameras at the release pose (python -m demo.record); "
+                "H_wrist_from_ceiling maps ceiling px -> wrist px at the tracking resolutions",
+    }
+    cameras = {"wrist": _camera_dict(rig.wrist_camera.model()), "ceiling": _camera_dict(rig.ceiling_camera.model()),
+               "note": "wrist = the wrist camera at the release pose (forward kinematics x hand-eye)"}
+    return {"calibration": calibration, "cameras": cameras}
+
+
 class Recorder:
     """Records drops of one scenario on one rig into one dataset folder (see the module docstring)."""
 
@@ -100,8 +131,17 @@ class Recorder:
 
         self.scenario, self.rig, self.out = scenario, rig, Path(out)
         self.base_seed, self.count = int(base_seed), int(count)
+        from devices.errors import DeviceError
+
+        if rig.ceiling_camera is None:
+            raise DeviceError("recording needs a ceiling camera: the dataset's complete track and, without ground "
+                              "truth, the end position come from it")
         self.options = GenerationOptions()
-        self.manifest = prepare_folder(self.out, scenario, count, base_seed, self.options, scenario_arg, log=log)
+        # The simulated rig calibrates as the generator does (its drops are the generator's); a real rig from its
+        # own frames, the arm at the release pose.
+        calibrate = None if rig.ground_truth is not None else (lambda sc: rig_calibration(rig, sc.markers))
+        self.manifest = prepare_folder(self.out, scenario, count, base_seed, self.options, scenario_arg, log=log,
+                                       calibrate=calibrate)
         self.manifest.setdefault("recorded_with", "python -m demo.record (rig: "
                                  f"{type(rig).__name__}, ground truth: {rig.ground_truth is not None})")
         self.mapping = TablePlaneMapping.from_dict(self.manifest["calibration"]["mapping"])

@@ -139,6 +139,11 @@ class Camera(abc.ABC):
             CameraError: no frame has arrived yet.
         """
 
+    def still(self) -> tuple[Frame, Intrinsics]:
+        """One image for calibration and its lens, at the camera's best resolution (default: the newest frame at the
+        stream's resolution). The ChArUco markers need about 3 px per bit (`rig.charuco`)."""
+        return self.latest_frame(), self.intrinsics
+
     def open(self) -> None:
         """Open the device (default: nothing to open)."""
 

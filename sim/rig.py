@@ -85,6 +85,19 @@ class SimCamera(Camera):
     def latest_frame(self) -> Frame:
         return Frame(float(self.world.time_s), self.world.render(self._now()))
 
+    def still(self) -> tuple[Frame, Intrinsics]:
+        """A still at the generator's calibration resolution (`datagen.generate.calibrate_dataset`'s: the wrist at
+        640x480, the ceiling at `calibration_still_intrinsics`)."""
+        from rig.cameras import PinholeCamera
+        from rig.charuco import calibration_still_intrinsics
+
+        cam = self._now()
+        if self.name == "wrist":
+            k = self.world.wrist_intrinsics.scaled(640, 480)
+        else:
+            k = calibration_still_intrinsics(cam.intrinsics, float(cam.T_world_cam[2, 3]), self.world.scenario.markers)
+        return Frame(float(self.world.time_s), self.world.render(PinholeCamera(k, cam.T_world_cam))), k
+
 
 class SimMicArray(MicArray):
     """The synthesised 7-microphone array of a `DropWorld` (positions from the scenario's `microphones:`)."""

@@ -84,3 +84,29 @@ def test_finetune_accepts_a_recorded_folder(recorded):
                         "checkpoints/b3.pt", "--folds", "2", "--epochs", "1", "--no-progress"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_a_rig_without_ground_truth_calibrates_from_its_own_frames():
+    """The mapping from one still of each camera through the rig's interfaces, at the release pose, is the
+    generator's (same stills in simulation) to within 0.01 wrist px over the middle of the ceiling image."""
+    from datagen.generate import calibrate_dataset
+    from demo.record import rig_calibration
+    from perception.vision.calibration import TablePlaneMapping
+    from sim.rig import build_sim_rig
+    from sim.scenario import load_scenario
+    from sim.world import drop_seeds
+
+    sc = load_scenario("cube_30cm")
+    rig = build_sim_rig(sc)
+    try:
+        rig.world.prepare_release(drop_seeds(0)[0])
+        own = rig_calibration(rig, sc.markers)
+    finally:
+        rig.close()
+    ref = TablePlaneMapping.from_dict(calibrate_dataset(sc)["calibration"]["mapping"])
+    mine = TablePlaneMapping.from_dict(own["calibration"]["mapping"])
+    w, h = sc.ceiling_camera.width, sc.ceiling_camera.height
+    uv = np.stack(np.meshgrid(np.linspace(0.3 * w, 0.7 * w, 5), np.linspace(0.3 * h, 0.7 * h, 5)), -1).reshape(-1, 2)
+    err = np.linalg.norm(mine.ceiling_to_wrist(uv) - ref.ceiling_to_wrist(uv), axis=1)
+    assert own["calibration"]["common_corners"] >= 8
+    assert err.max() < 0.01, err.max()
