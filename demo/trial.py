@@ -6,7 +6,7 @@ whose world is reused over trials: each seed is reproducible) and the recovery's
 1. drops through the rig (`Rig.prepare(seed)`, `Rig.drop()`: the gripper opens at the release pose while the wrist
    camera, the ceiling camera and the microphones record the capture window; the simulated rig runs the dataset's
    seeded drop underneath and returns when the audio clip is complete, the robot predicts only then);
-2. builds the robot's observation from the captured frames and clip (`recovery.drop_observation.observe_drop`:
+2. builds the robot's observation from the captured frames and clip (`recovery.drop_observation.observe_capture`:
    tracker, observed track, PCM audio) and the calibration it has (the release camera, the ceiling camera, the
    microphone positions, the object's rest height);
 3. runs the recovery state machine (`recovery.episode.recover`) through the rig's driver;
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from perception.data.observation import Calibration, rest_height_of
-from recovery.drop_observation import DropObservation, observe_drop
+from recovery.drop_observation import DropObservation, observe_capture
 from recovery.episode import ASKED_FOR_HELP, ENVELOPE_VIOLATION, GRASPED, RecoveryOutcome, recover
 from recovery.events import EventLog
 from recovery.moves import Kinematics, Mover
@@ -173,10 +173,7 @@ class TrialRunner:
             q_release = driver.joint_state().positions_rad
             release_xy = self.kinematics.frame_xy_m(q_release, driver.robot.grasp_frame)
             calib = robot_calibration(sc, capture.release_camera, capture.ceiling_camera)
-            audio = capture.audio
-            obs = observe_drop(capture.wrist.images, capture.wrist.times_s,
-                               None if audio is None else audio.samples,
-                               48000 if audio is None else audio.sample_rate, calib, release_xy)
+            obs = observe_capture(capture, calib, release_xy)
             self.last_observation = obs
             log = EventLog(jsonl=self.events_jsonl, echo=self.echo, trial=int(seed))
             mover = Mover(driver)

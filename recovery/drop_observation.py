@@ -9,7 +9,8 @@ A drop whose object is
 still (or again) in the wrist image in the last frame was never lost (the dataset's `never_left_wrist_view`): it needs
 no prediction, and its last detection is where to look.
 
-Nothing here imports the simulator: a real robot builds the same observation from its own streams.
+Nothing here imports the simulator: a real robot builds the same observation from its own streams
+(`observe_capture`: a rig's `devices.rig.DropCapture`).
 """
 from __future__ import annotations
 
@@ -113,4 +114,16 @@ def observe_drop(wrist_frames: np.ndarray, frame_times_s: np.ndarray, audio_samp
         calibration=calibration, release_xy_m=xy)
 
 
-__all__ = ["DropObservation", "ObservationUnavailable", "observe_drop", "pcm_round_trip"]
+def observe_capture(capture, calibration: Calibration, release_xy_m, tracker: ColorTracker | None = None
+                    ) -> DropObservation:
+    """`observe_drop` of a rig's drop capture (`devices.rig.DropCapture`: wrist frames and audio, release at 0).
+
+    Raises:
+        ObservationUnavailable: as `observe_drop`.
+    """
+    audio = capture.audio
+    return observe_drop(capture.wrist.images, capture.wrist.times_s, None if audio is None else audio.samples,
+                        48000 if audio is None else audio.sample_rate, calibration, release_xy_m, tracker)
+
+
+__all__ = ["DropObservation", "ObservationUnavailable", "observe_capture", "observe_drop", "pcm_round_trip"]
