@@ -11,8 +11,8 @@ Report layout::
 `success_rate` counts grasped trials, `task_success_rate` trials whose object was in the wrist image at the first
 look, `ask_for_help_rate` trials that asked for help; each over the trials finished. The demo rewrites the report
 after every trial: on a rig without ground truth (a real arm) a grasp is "grasped_unverified" and the end error and
-true end are null (unknown). `complete` is false until all `trials_planned` have run (an interrupted run keeps its finished
-trials and stays incomplete).
+true end are null (unknown). `complete` is false until all `trials_planned` have run (an interrupted run keeps its
+finished trials and stays incomplete).
 """
 from __future__ import annotations
 

@@ -228,4 +228,5 @@ class TrialRunner:
         self.close()
 
 
-__all__ = ["MISSED", "GRASPED_UNVERIFIED", "UNVERIFIED_FIELDS", "OUTCOMES", "TrialResult", "TrialRunner", "robot_calibration"]
+__all__ = ["MISSED", "GRASPED_UNVERIFIED", "UNVERIFIED_FIELDS", "OUTCOMES", "TrialResult", "TrialRunner",
+           "robot_calibration"]

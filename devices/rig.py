@@ -189,9 +189,8 @@ class Rig:
 
     def stop_recordings_quietly(self) -> None:
         """Stop every recording after a failed drop, ignoring what they say (nothing of the drop is kept)."""
-        for dev, stop in [(c, c.stop_recording) for c in self.cameras] + [(self.mics, getattr(self.mics, "stop", None))]:
-            if dev is None:
-                continue
+        stops = [c.stop_recording for c in self.cameras] + ([self.mics.stop] if self.mics is not None else [])
+        for stop in stops:
             try:
                 stop()
             except DeviceError:

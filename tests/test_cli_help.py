@@ -10,7 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CLIS = ["demo.run", "demo.record", "demo.calibrate", "sim.drop", "sim.drop_stats", "perception.dataset", "perception.train", "perception.evaluate",
+CLIS = ["demo.run", "demo.record", "demo.calibrate", "sim.drop", "sim.drop_stats", "perception.dataset",
+        "perception.train", "perception.evaluate",
         "perception.finetune", "perception.ensemble", "perception.models.b6"]
 SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": [],
                "demo.calibrate": ["sync", "hand-eye"]}

@@ -110,3 +110,23 @@ def test_a_rig_without_ground_truth_calibrates_from_its_own_frames():
     err = np.linalg.norm(mine.ceiling_to_wrist(uv) - ref.ceiling_to_wrist(uv), axis=1)
     assert own["calibration"]["common_corners"] >= 8
     assert err.max() < 0.01, err.max()
+
+
+def test_ctrl_c_keeps_the_finished_drops_and_the_same_command_resumes(tmp_path):
+    from pathlib import Path
+
+    from perception.data.format import list_drop_seeds, read_drop_file
+    from tests.processes import interrupt_when, start_interruptible
+
+    out = tmp_path / "rec"
+    cmd = [sys.executable, "-m", "demo.record", "cube_30cm", "--drops", "20", "--out", out, "--seed",
+           str(TINY_SEED), "--quiet"]
+    proc = start_interruptible(cmd, Path(__file__).resolve().parents[1])
+    _, stderr = interrupt_when(proc, lambda: (out / "drops").is_dir() and len(list_drop_seeds(out)) >= 1)
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "run the same command again" in stderr and "Traceback" not in stderr
+    seeds = list_drop_seeds(out)
+    assert 1 <= len(seeds) < 20
+    for s in seeds:
+        read_drop_file(out / "drops" / f"drop_{s:06d}.npz")             # complete, checksummed
+    assert not [p for p in (out / "drops").iterdir() if not p.name.endswith(".npz")]

@@ -156,3 +156,18 @@ def test_a_rig_without_ground_truth_reports_what_it_could_not_verify():
     report = build_report("cube_30cm", "search-only", [verified, unverified])
     assert report["success_rate"] == 0.5
     assert "grasped, not verified (no ground truth)  1" in summary_table(report, [verified, unverified])
+
+
+def test_a_failing_release_stops_the_recordings_and_propagates_the_driver_error():
+    from devices.errors import DriverError
+
+    rig, clock, driver, cam, mics = _fake_rig()
+
+    def jammed():
+        raise DriverError("gripper fault")
+
+    driver.open_gripper = jammed
+    with rig:
+        with pytest.raises(DriverError, match="gripper fault"):
+            rig.drop()
+    assert cam._frames is None and mics._start is None          # both stopped
