@@ -81,12 +81,16 @@ def ceiling_truth(scenario, capture, rest_height_m: float):
         raise DeviceError("the ceiling camera never saw the object: no end position")
     idx = np.maximum.accumulate(np.where(ok, np.arange(len(ok)), -1))
     idx[idx < 0] = int(np.argmax(ok))
-    xyz = capture.ceiling_camera.ray_plane(track[idx], rest_height_m)
+    xyz_frames = capture.ceiling_camera.ray_plane(track[idx], rest_height_m)
+    # On the physics step grid, as a simulator's truth is (the format's true track is decimated from it).
+    dt = scenario.physics.time_step_s
+    t_s = np.arange(int(round(capture.ceiling.times_s[-1] / dt)) + 1) * dt
+    xyz = np.column_stack([np.interp(t_s, capture.ceiling.times_s, xyz_frames[:, k]) for k in range(3)])
     t = scenario.table
     half = np.asarray(t.size_m) / 2
     on_table = bool(np.all(np.abs(xyz[-1, :2] - np.asarray(t.center_xy_m)) <= half))
-    quat = np.tile([0.0, 0.0, 0.0, 1.0], (len(xyz), 1))
-    return DropTruth(capture.wrist.times_s, xyz, quat, None, not on_table, False, ())
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (len(xyz), 1))      # orientation unknown: identity
+    return DropTruth(t_s, xyz, quat, None, not on_table, False, ())
 
 
 def rig_calibration(rig, markers) -> dict:
@@ -163,9 +167,18 @@ class Recorder:
         finally:
             rig.disconnect()
         truth = rig.ground_truth.last_drop() if rig.ground_truth is not None else None
-        record = captured_record(self.scenario, seed, capture, truth, self.rest_height_m)
         wrist = self.tracker.track_frames(capture.wrist.images)
         ceiling = self.tracker.track_frames(capture.ceiling.images)
+        if truth is None and not valid_frames(ceiling).any():
+            # No truth and the ceiling camera never saw it: no end position; the exclusion rules say why.
+            reasons = exclusion_reasons(wrist, ceiling, max_post_gap_frames=self.options.max_post_gap_frames)
+            reasons = reasons or ("lost_by_ceiling_camera",)
+            atomic_write_json(self.out / REJECTED_DIR / rejected_filename(seed),
+                              {"seed": int(seed), "exclusion_reason": primary_reason(reasons),
+                               "exclusion_reasons": list(reasons), "ceiling_frames_seen": 0,
+                               "wrist_frames_seen": int(valid_frames(wrist).sum()), "n_frames": int(len(wrist))})
+            return {"seed": int(seed), "accepted": False, "reason": primary_reason(reasons)}
+        record = captured_record(self.scenario, seed, capture, truth, self.rest_height_m)
         at_rest = (record.rest_time_s is not None) if truth is not None else None
         reasons = exclusion_reasons(wrist, ceiling, left_table=record.left_table, at_rest=at_rest,
                                     hit_robot=record.hit_robot, max_post_gap_frames=self.options.max_post_gap_frames)

@@ -130,3 +130,30 @@ def test_ctrl_c_keeps_the_finished_drops_and_the_same_command_resumes(tmp_path):
     for s in seeds:
         read_drop_file(out / "drops" / f"drop_{s:06d}.npz")             # complete, checksummed
     assert not [p for p in (out / "drops").iterdir() if not p.name.endswith(".npz")]
+
+
+def test_recording_without_ground_truth_takes_the_end_from_the_ceiling_camera(tmp_path, tiny_dataset):
+    """The simulated rig with its ground truth removed records like a real one: own calibration, the end from the
+    ceiling track; the drops load, and their ends lie within 1 cm of the simulator's (the generated drops')."""
+    from demo.record import Recorder
+    from perception.data.format import open_dataset
+    from sim.rig import build_sim_rig
+    from sim.scenario import load_scenario
+    from sim.world import drop_seeds
+
+    sc = load_scenario("cube_30cm")
+    rig = build_sim_rig(sc)
+    try:
+        rig.ground_truth = None
+        rig.world.prepare_release(drop_seeds(0)[0])          # the arm at the release pose for the stills
+        Recorder(sc, rig, tmp_path / "real", TINY_SEED, 2, "cube_30cm", log=lambda m: None).run(progress=False)
+    finally:
+        rig.close()
+    rec, gen = open_dataset(tmp_path / "real"), open_dataset(tiny_dataset)
+    common = sorted(set(rec.seeds) & set(gen.seeds))
+    assert len(rec) == 2 and len(common) >= 1
+    for seed in common:
+        a, b = rec.load(seed), gen.load(seed)
+        assert np.linalg.norm(a.end_xy_m - b.end_xy_m) < 0.01
+        np.testing.assert_array_equal(a.observed_px, b.observed_px)            # the robot's view is the same
+        assert np.isnan(a.first_impact_t_s) and a.n_impacts == 0                # not known without truth
