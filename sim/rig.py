@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from devices.camera import Camera, CameraError, Frame, FrameClip
+from devices.camera import Camera, CameraError, Frame, FrameClip, HandEyePose
 from devices.ground_truth import DropTruth, GroundTruth, HeldTruth
 from devices.microphones import AudioClip, MicArray, MicrophoneError
 from devices.rig import CaptureWindow, DropCapture, Rig
@@ -55,16 +55,26 @@ class SimCamera(Camera):
             raise CameraError(f"unknown camera {name!r}; valid cameras are {', '.join(CAMERAS)}")
         self.world, self.name = world, name
         self._rec = _Recording()
+        self.hand_eye: HandEyePose | None = None
+        if name == "wrist":
+            # As on a real arm: the flange pose by forward kinematics times the camera mount (here the robot file's,
+            # read off the world once; on a real arm the hand-eye calibration's).
+            robot = world.robot
+            flange = lambda: world.link_pose(robot.end_effector_frame)   # noqa: E731
+            self.hand_eye = HandEyePose(flange, np.linalg.inv(flange()) @ world.link_pose(robot.camera_frame))
 
     def _now(self):
         return self.world.wrist_camera() if self.name == "wrist" else self.world.ceiling_camera
 
     @property
     def intrinsics(self) -> Intrinsics:
-        return self._now().intrinsics
+        return self.world.wrist_intrinsics if self.name == "wrist" else self.world.ceiling_camera.intrinsics
 
     def pose(self) -> np.ndarray:
-        return np.array(self._now().T_world_cam, dtype=float)
+        """T_world_cam now: the wrist camera's from the flange pose and the mount (`hand_eye`)."""
+        if self.hand_eye is not None:
+            return self.hand_eye()
+        return np.array(self.world.ceiling_camera.T_world_cam, dtype=float)
 
     def start_recording(self) -> None:
         self._rec.start()

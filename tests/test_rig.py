@@ -171,3 +171,20 @@ def test_a_failing_release_stops_the_recordings_and_propagates_the_driver_error(
         with pytest.raises(DriverError, match="gripper fault"):
             rig.drop()
     assert cam._frames is None and mics._start is None          # both stopped
+
+
+def test_the_sim_wrist_camera_pose_is_forward_kinematics_times_the_mount():
+    from sim.rig import build_sim_rig
+    from sim.scenario import load_scenario
+    from sim.world import drop_seeds
+
+    rig = build_sim_rig(load_scenario("cube_30cm"))
+    try:
+        w = rig.world
+        w.prepare_release(drop_seeds(0)[0])
+        w.set_arm(w.release_q + np.array([0.1, -0.05, 0.2, 0.1, -0.3, 0.2, 0.4]), w.robot.finger_open_m)
+        np.testing.assert_allclose(rig.wrist_camera.pose(), w.wrist_camera().T_world_cam, atol=1e-9)
+        assert rig.wrist_camera.model().intrinsics == w.wrist_camera().intrinsics
+        np.testing.assert_array_equal(rig.ceiling_camera.pose(), w.ceiling_camera.T_world_cam)
+    finally:
+        rig.close()
