@@ -364,7 +364,7 @@ def process_seed(seed: int) -> dict:
 
 # --- the run --------------------------------------------------------------------------------------------------------
 # Scenario sections that do not shape a drop: a dataset stays the same dataset when they change.
-NON_DROP_SECTIONS = ("recovery", "driver")
+NON_DROP_SECTIONS = ("recovery", "driver", "devices")
 
 
 def _identity(manifest: dict) -> dict:

@@ -17,8 +17,9 @@ also logged for the Rerun viewer.
 
 A user error (unknown scenario or key, bad value, missing checkpoint, an output path that cannot be written, --gui
 without a display, a `driver:` whose SDK is not installed, e.g. kortex without Kinova's kortex_api) prints one line on
-stderr and exits with status 2, before any trial runs. The scenario's `driver:` section is resolved through
-`demo.drivers`; the trial itself drives the simulated world, so only `type: pybullet` runs trials today.
+stderr and exits with status 2, before any trial runs. The scenario's `driver:` and `devices:` sections choose the
+rig (`demo.rigs.build_scenario_rig`): the simulated one, or a real arm with its wrist camera and microphones, whose
+report marks the outcomes it could not verify (docs/real_robot.md).
 """
 from __future__ import annotations
 
@@ -103,17 +104,19 @@ def _require_rerun():
                        "pip install 'dropfind[rerun]' (or pip install rerun-sdk)") from None
 
 
-def _check_driver(scenario) -> None:
-    """Resolve the scenario's `driver` section through the registry before any trial (an SDK that is missing is
-    one error line). The trial takes its drop from the simulated world, so a real arm cannot run it yet."""
+def _check_rig(scenario, args, paths) -> None:
+    """Before any trial: a real rig (any driver but pybullet) must be buildable (its SDK and its sensors' packages
+    present: one error line otherwise); the video and Rerun recordings, which render the simulated cameras, are the
+    simulated rig's only (a real rig writes no default video)."""
     if scenario.driver.type == "pybullet":
         return
-    from demo.drivers import driver_for_scenario
+    if args.video is not None or paths.rerun is not None:
+        raise CliError(f"driver {scenario.driver.type!r}: --video and --rerun render the simulated rig's cameras; "
+                       "a real rig runs without them")
+    paths.video = None
+    from demo.rigs import build_scenario_rig
 
-    driver_for_scenario(scenario)       # DriverUnavailable when the vendor SDK is absent; connects to nothing
-    raise CliError(f"driver {scenario.driver.type!r}: demo.run's trial still takes the drop (frames, audio, "
-                   "release) from the simulated world, so it runs on the pybullet driver only; a real arm needs the "
-                   "rig interfaces of issue 15 item 1")
+    build_scenario_rig(scenario)     # DriverUnavailable / DeviceError when an SDK or package is absent; opens nothing
 
 
 def run(args) -> int:
@@ -132,8 +135,8 @@ def run(args) -> int:
     if args.rerun is not None:
         _require_rerun()
     scenario = load_scenario(args.scenario)
-    _check_driver(scenario)
     paths = RunPaths(args, scenario.name)
+    _check_rig(scenario, args, paths)
     predictor = load_predictor(args.predictor)
     bar = tqdm(total=args.trials, unit="trial", file=sys.stderr, disable=True if args.quiet else None,
                dynamic_ncols=True, leave=False)
@@ -175,7 +178,7 @@ def run(args) -> int:
 
                 rerun_log = RerunLog(paths.rerun, scenario)
             say(f"{scenario.name}: {args.trials} trials from seed {args.seed}, predictor {predictor.name}, robot "
-                f"{runner.world.robot.name}")
+                f"{runner.driver.robot.name}")
             try:
                 for k in range(args.trials):
                     seed = args.seed + k

@@ -129,13 +129,14 @@ class TrialRunner:
 
     def __init__(self, scenario, predictor: EndPredictor, gui: bool = False, echo=None,
                  events_jsonl=None, driver_factory=None, rig: Rig | None = None):
-        from demo.rigs import build_rig
+        from demo.rigs import build_scenario_rig
 
         self.scenario = scenario
         self.predictor = predictor
         self.echo = echo
         self.events_jsonl = events_jsonl
-        self.rig = rig if rig is not None else build_rig(scenario, gui=gui, driver_factory=driver_factory)
+        self.rig = rig if rig is not None else build_scenario_rig(scenario, gui=gui,
+                                                                     driver_factory=driver_factory)
         self.world = getattr(self.rig, "world", None)
         try:
             self.driver = self.rig.driver

@@ -68,6 +68,15 @@ class CaptureWindow:
         return max(self.duration_s, self.audio_duration_s - self.audio_lead_s) + 1.0 / self.fps
 
 
+def capture_window_of(scenario) -> CaptureWindow:
+    """The scenario's capture window: video for `physics.duration_s` at the wrist camera's rate, the audio clip's
+    length, the clip starting up to the largest of `audio.clock.lead_range_s` before the release (the simulated rig
+    draws the lead per drop and uses the clip's own start; a real rig's ring buffer holds the lead)."""
+    lead = float(max(scenario.audio.clock.lead_range_s))
+    return CaptureWindow(scenario.physics.duration_s, scenario.wrist_camera.fps, scenario.audio.duration_s,
+                         audio_lead_s=lead, pre_trigger_s=max(lead, 0.2))
+
+
 @dataclass(frozen=True, eq=False)
 class DropCapture:
     """What the rig's sensors recorded of one drop; times count from the release (s).
@@ -215,4 +224,4 @@ class Rig:
         return DropCapture(w, c, a, release_camera, ceiling_camera, float(t_release))
 
 
-__all__ = ["CaptureWindow", "DropCapture", "Rig"]
+__all__ = ["CaptureWindow", "DropCapture", "Rig", "capture_window_of"]

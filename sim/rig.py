@@ -19,7 +19,7 @@ import numpy as np
 from devices.camera import Camera, CameraError, Frame, FrameClip, HandEyePose
 from devices.ground_truth import DropTruth, GroundTruth, HeldTruth
 from devices.microphones import AudioClip, MicArray, MicrophoneError
-from devices.rig import CaptureWindow, DropCapture, Rig
+from devices.rig import CaptureWindow, DropCapture, Rig, capture_window_of
 from rig.cameras import Intrinsics
 from rig.mic_array import mic_positions_m
 from sim.drop import CAMERAS, DropRecord
@@ -157,14 +157,6 @@ class SimGroundTruth(GroundTruth):
         return int(getattr(self.rig.driver, "table_contact_steps", 0))
 
 
-def capture_window(scenario: Scenario) -> CaptureWindow:
-    """The scenario's capture window: video for physics.duration_s at the wrist camera's rate, the audio clip's
-    length; the lead is drawn per drop in simulation (the clip's own start is used)."""
-    lead = float(max(scenario.audio.clock.lead_range_s))
-    return CaptureWindow(scenario.physics.duration_s, scenario.wrist_camera.fps, scenario.audio.duration_s,
-                         audio_lead_s=lead, pre_trigger_s=max(lead, 0.2))
-
-
 class SimRig(Rig):
     """The rig of one `DropWorld`.
 
@@ -183,7 +175,8 @@ class SimRig(Rig):
 
         self.world = world
         driver = (driver_factory or PyBulletDriver)(world)
-        super().__init__(driver, SimCamera(world, "wrist"), SimMicArray(world.scenario), capture_window(world.scenario),
+        super().__init__(driver, SimCamera(world, "wrist"), SimMicArray(world.scenario),
+                         capture_window_of(world.scenario),
                          ceiling_camera=SimCamera(world, "ceiling"), clock=lambda: float(world.time_s))
         self.ground_truth = SimGroundTruth(self)
         self.last_record: DropRecord | None = None
@@ -248,4 +241,4 @@ def build_sim_rig(scenario: Scenario, gui: bool = False, driver_factory: Callabl
         raise
 
 
-__all__ = ["SimCamera", "SimMicArray", "SimGroundTruth", "SimRig", "capture_window", "build_sim_rig"]
+__all__ = ["SimCamera", "SimMicArray", "SimGroundTruth", "SimRig", "build_sim_rig"]

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Literal
 
 from devices.driver_config import DriverConfig
+from devices.rig_config import RigDevicesConfig
 from rig.charuco import MarkerConfig
 from rig.config import bounded, from_mapping, read_yaml_mapping, to_mapping
 from rig.errors import ConfigError
@@ -223,8 +224,13 @@ class Scenario:
     audio: AudioConfig = AudioConfig()
     recovery: RecoveryConfig = RecoveryConfig()
     driver: DriverConfig = DriverConfig()  # which arm driver runs the rig (devices.driver_config); not a drop's shape
+    devices: RigDevicesConfig = RigDevicesConfig()  # a real rig's cameras and microphones (devices.rig_config)
 
     def validate(self) -> None:
+        try:
+            self.devices.check_for_driver(self.driver.type)
+        except ConfigError as exc:
+            raise ScenarioError(str(exc)) from None
         if self.robot not in available_descriptions() and not Path(self.robot).is_file():
             raise ScenarioError(f"robot: {self.robot!r} is not a robot description; choose one of "
                                 f"{', '.join(available_descriptions())} or give a path to a robots/*.yaml file")

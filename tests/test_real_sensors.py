@@ -193,36 +193,52 @@ def test_without_sounddevice_the_array_says_how_to_install_it():
     assert r.returncode == 0 and "pip install sounddevice" in r.stdout and r.stdout.count("\n") == 1
 
 
-def test_a_sensors_section_is_checked_and_a_missing_sounddevice_is_one_clear_error():
-    """sounddevice is not installed here (and is blocked in case it is): asking for it fails before any device opens;
-    unknown types and keys name the valid ones."""
+def test_the_devices_section_is_checked_when_the_scenario_loads_and_a_missing_sounddevice_is_one_clear_error():
+    """The scenario's `devices:` section names the real rig's sensors: unknown types and keys name the valid ones
+    when the scenario loads, the simulated rig takes none, and asking for sounddevice (not installed here, and
+    blocked in case it is) fails before any device opens."""
     code = r'''
 import sys
 sys.modules["sounddevice"] = None
 import numpy as np
 from demo.rigs import real_sensors_from_config
 from devices.errors import DeviceError
-from sim.scenario import load_scenario
-sc = load_scenario("cube_30cm")
+from sim.errors import ScenarioError
+from sim.scenario import load_scenario, scenario_from_dict
+base = load_scenario("cube_30cm").to_dict()
+kortex = {"type": "kortex", "ip": "192.168.1.10"}
 cam = {"type": "rtsp", "ip": "192.168.1.10", "T_flange_cam": np.eye(4).tolist()}
-for section in ({"wrist_camera": cam, "microphones": {"type": "sounddevice"}},
-                {"wrist_camera": {**cam, "type": "usb"}, "microphones": {"type": "none"}},
-                {"wrist_camera": cam, "microphones": {"type": "none", "rate": 1}},
-                {"wrist_camera": cam, "microphones": {"type": "none"}, "lidar": {}}):
+def scenario(driver, devices):
+    return scenario_from_dict({**base, "driver": driver, "devices": devices})
+for driver, section in ((kortex, {"wrist_camera": {**cam, "type": "usb"}}),
+                        (kortex, {"wrist_camera": cam, "microphones": {"type": "none", "rate": 1}}),
+                        (kortex, {"wrist_camera": cam, "lidar": {}}),
+                        (kortex, {"wrist_camera": {**cam, "T_flange_cam": np.diag([1, 1, -1, 1]).tolist()}}),
+                        (kortex, {}),
+                        ({"type": "pybullet"}, {"wrist_camera": cam})):
     try:
-        real_sensors_from_config(section, sc, lambda: np.eye(4))
+        scenario(driver, section)
         print("accepted")
-    except DeviceError as e:
+    except ScenarioError as e:
         print(e)
-camera, mics, offset = real_sensors_from_config({"wrist_camera": cam, "microphones": {"type": "none"},
-                                                 "av_offset_s": 0.02}, sc, lambda: np.eye(4))
+try:
+    real_sensors_from_config(scenario(kortex, {"wrist_camera": cam, "microphones": {"type": "sounddevice"}}).devices,
+                             scenario(kortex, {"wrist_camera": cam}), lambda: np.eye(4))
+    print("accepted")
+except DeviceError as e:
+    print(e)
+sc = scenario(kortex, {"wrist_camera": cam, "av_offset_s": 0.02})
+camera, mics, offset = real_sensors_from_config(sc.devices, sc, lambda: np.eye(4))
 print(camera.url, mics, offset, camera.intrinsics.width)
 '''
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     lines = [l for l in r.stdout.splitlines() if not l.startswith("argv")]
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "pip install sounddevice" in lines[0]
-    assert "valid types are rtsp" in lines[1]
-    assert "unknown key 'rate'" in lines[2] and "valid keys are buffer_s, device, type" in lines[2]
-    assert "unknown key 'lidar'" in lines[3]
-    assert lines[4].startswith("rtsp://192.168.1.10/color None 0.02 ")
+    assert "devices.wrist_camera.type" in lines[0] and "'rtsp'" in lines[0]
+    assert "unknown key 'rate'" in lines[1] and "valid keys are buffer_s, device, type" in lines[1]
+    assert "unknown key 'lidar'" in lines[2]
+    assert "T_flange_cam: not a rigid transform" in lines[3]
+    assert "devices.wrist_camera" in lines[4] and "needs its wrist camera" in lines[4]
+    assert "remove the devices section" in lines[5]
+    assert "pip install sounddevice" in lines[6]
+    assert lines[7].startswith("rtsp://192.168.1.10/color None 0.02 ")

@@ -19,9 +19,16 @@ from tests.drivers import fake_kortex
 ROOT = Path(__file__).resolve().parents[2]
 
 
+REAL_DEVICES = {"wrist_camera": {"type": "rtsp", "ip": "192.168.1.10",
+                                  "T_flange_cam": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.05], [0, 0, 0, 1]]}}
+"""A real rig's `devices:` section: the wrist camera only (no microphones)."""
+
+
 def _scenario_file(tmp_path, driver) -> Path:
     data = yaml.safe_load(resolve_scenario_path("cube_30cm").read_text())
     data["driver"] = driver
+    if isinstance(driver, dict) and driver.get("type") == "kortex":
+        data["devices"] = REAL_DEVICES
     path = tmp_path / "with_driver.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -96,14 +103,37 @@ def test_demo_run_without_kortex_api_exits_2_with_one_line(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_demo_run_with_kortex_api_says_the_trial_needs_the_simulator(tmp_path, monkeypatch, capsys):
+def test_a_kortex_scenario_builds_a_real_rig_without_ground_truth(tmp_path, monkeypatch):
+    """The scenario's driver and devices sections give the Kortex driver, the RTSP wrist camera (its frames are the
+    driver's wrist frames) and no ground truth; building opens and connects nothing."""
+    import numpy as np
+
+    from demo.rigs import build_scenario_rig
+    from devices.camera import Frame
+    from devices.kortex.driver import KortexDriver
+    from devices.rtsp_camera import RtspCamera
+
+    arm = fake_kortex.FakeGen3([0.0] * 7)
+    fake_kortex.install(monkeypatch, arm)
+    rig = build_scenario_rig(load_scenario(_scenario_file(tmp_path, {"type": "kortex"})))
+    assert isinstance(rig.driver, KortexDriver) and isinstance(rig.wrist_camera, RtspCamera)
+    assert rig.ground_truth is None and rig.mics is None and rig.ceiling_camera is None
+    assert rig.wrist_camera.url == "rtsp://192.168.1.10/color" and arm.calls == []
+    image = np.zeros((4, 4, 3), np.uint8)
+    monkeypatch.setattr(rig.wrist_camera, "latest_frame", lambda: Frame(12.5, image))
+    got_image, got_time = rig.driver.frame_source()
+    assert got_image is image and got_time == 12.5
+
+
+def test_demo_run_on_a_real_rig_refuses_the_simulated_videos(tmp_path, monkeypatch, capsys):
     from demo.run import main
 
     fake_kortex.install(monkeypatch, fake_kortex.FakeGen3([0.0] * 7))
     path = _scenario_file(tmp_path, {"type": "kortex"})
-    assert main([str(path), "--trials", "1", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert main([str(path), "--trials", "1", "--out", str(tmp_path / "o"), "--video", str(tmp_path / "v.mp4"),
+                 "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: driver 'kortex': demo.run's trial still takes the drop")
+    assert len(err) == 1 and "--video and --rerun render the simulated rig's cameras" in err[0]
 
 
 def test_demo_run_with_an_unknown_driver_type_exits_2_with_the_known_ones(tmp_path, capsys):
