@@ -1,6 +1,7 @@
-"""An on-disk cache of per-drop features of any kind, keyed by feature name, configuration and the drop's checksum.
+"""An on-disk cache of per-drop features of any kind, keyed by feature name, configuration, the feature code's source
+and the drop's checksum.
 
-    cache = FeatureCache("data/S", "b6-audio", {"window_ms": 3.0, "version": 2})
+    cache = FeatureCache("data/S", "b6-audio", {"window_ms": 3.0}, code=compute_features)
     x = cache.get(seed, checksum, lambda: compute_features(observation))      # computed once, then read
 
     X = cached_features(ObservationDataset("data/S", "train"), "b6-audio", config, fn)   # (n, ...) stacked
@@ -10,9 +11,18 @@ Layout (the same pattern as `perception.data.torch_dataset`'s audio-feature cach
     <dataset>/features/<name>-<config hash>/config.json                      {"name", "config_hash", "config"}
     <dataset>/features/<name>-<config hash>/drop_<seed>.<checksum[:16]>.npy  one drop's features
 
-The config hash is the first 12 hex digits of the sha256 of the configuration's sorted JSON form, so a change of any
-setting (put a version number in the configuration when the code that computes the features changes) gives a new
-folder. The file name carries the first 16 hex digits of the drop file's checksum, so a rebuilt drop or another
+The key (`<config hash>`) is derived, never typed by hand: the first 12 hex digits of the sha256 of the sorted JSON form
+of `{"config": <the configuration>, "code": <code fingerprint>}`. The configuration holds every setting of the feature
+functions (their dataclasses' fields, `to_dict()`); the code fingerprint (`code_fingerprint`) is the sha256 of the
+source files of the feature code: the modules of the given callables or modules and, transitively, every module of
+this project (`perception`, `rig`) they import (found by parsing their `import` statements, function-level imports
+included). So a changed setting or an edited line anywhere in the feature code gives a new folder: a cache cannot serve
+features of older code. (It may also miss after an edit that does not change the features, e.g. a docstring: the
+features are then recomputed once.) `config.json` records the configuration, the fingerprint and the files it covers.
+
+Every read verifies the drop file first: `cached_features` and `stored_checksum` read the whole drop through
+`perception.data.format.read_drop_file`, which recomputes its checksum, so a drop edited without its checksum is
+refused with the public reader's `DatasetError` on a cache hit as on a miss. The file name carries the first 16 hex digits of the drop file's checksum, so a rebuilt drop or another
 dataset sharing a `cache_dir` never gets the features of different audio. Files are written through a temporary file
 and `os.replace` (`perception.data.format.atomic_write_bytes`): a killed process leaves no half-written feature
 file; a damaged or unreadable one (truncated, not an .npy, an object array) is recomputed and rewritten.
@@ -23,9 +33,15 @@ better, are computed after the cache from the cached observation-only features.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
+import functools
+import importlib
+import importlib.util
 import json
 import re
+import sys
+import types
 from pathlib import Path
 from typing import Any, Callable
 
@@ -36,10 +52,93 @@ from perception.data.format import (CHECKSUM_KEY, FEATURES_DIR, DatasetError, at
 from perception.errors import PerceptionError
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.]*$")
+PROJECT_PACKAGES = ("perception", "rig")
+"""Top-level packages whose modules enter a code fingerprint (third-party code is pinned by the environment)."""
 
 
 class FeatureCacheError(PerceptionError, ValueError):
     """A feature cache was set up with a bad name or configuration, or a feature computation returned no array."""
+
+
+def _module_of(obj) -> types.ModuleType:
+    if isinstance(obj, types.ModuleType):
+        return obj
+    if isinstance(obj, str):
+        return importlib.import_module(obj)
+    target = getattr(obj, "__func__", obj)             # bound methods
+    if isinstance(target, functools.partial):
+        target = target.func
+    name = getattr(target, "__module__", None) or getattr(type(target), "__module__", None)
+    if name is None or name not in sys.modules:
+        raise FeatureCacheError(f"feature code {obj!r}: cannot find the module that defines it")
+    return sys.modules[name]
+
+
+def _imported_modules(path: Path, package: str) -> set[str]:
+    """Names of the project modules a source file imports (any `import` statement, at any depth)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:                                  # relative import
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            found.add(mod)
+            found.update(f"{mod}.{a.name}" for a in node.names)     # `from pkg import module`
+    return {m for m in found if m.split(".")[0] in PROJECT_PACKAGES}
+
+
+def _source_file(module_name: str) -> Path | None:
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin)
+
+
+@functools.lru_cache(maxsize=None)
+def _fingerprint_of(roots: tuple[str, ...]) -> tuple[str, tuple[str, ...]]:
+    files: dict[str, Path] = {}
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in files:
+            continue
+        path = _source_file(name)
+        if path is None:
+            continue
+        files[name] = path
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        todo.extend(sorted(_imported_modules(path, package) - set(files)))
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name].read_bytes() + b"\0")
+    return h.hexdigest(), tuple(sorted(files))
+
+
+def code_fingerprint(code) -> tuple[str, list[str]]:
+    """(sha256 hex, module names) of the source of the feature code and every project module it imports, transitively.
+
+    Args:
+        code: a callable (function, bound method, `functools.partial`, lambda), a module or a module name, or a
+            list/tuple of these.
+
+    Raises:
+        FeatureCacheError: an entry's module cannot be found.
+    """
+    items = code if isinstance(code, (list, tuple)) else [code]
+    if not items:
+        raise FeatureCacheError("feature code: give at least one callable or module whose source the features "
+                                "depend on")
+    roots = tuple(sorted({_module_of(c).__name__ for c in items}))
+    digest, modules = _fingerprint_of(roots)
+    return digest, list(modules)
 
 
 def config_digest(config: dict) -> str:
@@ -65,6 +164,8 @@ class FeatureCache:
         dataset_path: the dataset folder (the cache lives in `<dataset_path>/features/` unless `cache_dir` is given).
         name: the feature kind, letters, digits, '_' and '.' (e.g. 'b6_audio'); part of the folder name.
         config: every setting the features depend on, JSON-serialisable (hashed into the folder name).
+        code: the feature code (a callable, module, module name or a list of them): the source of their modules and
+            of every project module they import is hashed into the folder name (`code_fingerprint`).
         cache_dir: another root folder for the cache (e.g. when the dataset is read-only).
 
     Attributes:
@@ -72,13 +173,15 @@ class FeatureCache:
         process.
     """
 
-    def __init__(self, dataset_path, name: str, config: dict, cache_dir=None):
+    def __init__(self, dataset_path, name: str, config: dict, code, cache_dir=None):
         if not isinstance(name, str) or not _NAME_RE.match(name):
             raise FeatureCacheError(f"feature cache name {name!r} is not valid; use letters, digits, '_' and '.', "
                                     f"starting with a letter or digit")
         self.name = name
         self.config = dict(config) if isinstance(config, dict) else config
-        self.hash = config_digest(config)
+        config_digest(config)                                    # type and JSON checks, with their messages
+        self.code_hash, self.code_modules = code_fingerprint(code)
+        self.hash = config_digest({"config": self.config, "code": self.code_hash})
         root = Path(cache_dir) if cache_dir is not None else Path(dataset_path) / FEATURES_DIR
         self.path = root / f"{name}-{self.hash}"
         self.hits = 0
@@ -91,7 +194,8 @@ class FeatureCache:
         self.path.mkdir(parents=True, exist_ok=True)
         cfg_file = self.path / "config.json"
         if not cfg_file.exists():
-            atomic_write_json(cfg_file, {"name": self.name, "config_hash": self.hash, "config": self.config})
+            atomic_write_json(cfg_file, {"name": self.name, "config_hash": self.hash, "config": self.config,
+                                         "code_sha256": self.code_hash, "code_modules": self.code_modules})
         self._ready = True
 
     def file(self, seed: int, checksum: str) -> Path:
@@ -138,26 +242,22 @@ class FeatureCache:
 
 
 def stored_checksum(drop_path: Path) -> str:
-    """The `checksum` entry of a drop file, read alone (a damaged file falls back to the full, checked read).
+    """The `checksum` entry of a drop file, after the public reader has verified it against the file's arrays.
+
+    The whole file is read and its checksum recomputed (`perception.data.format.read_drop_file`): a cached feature
+    keyed by this value is never trusted for a drop edited without its checksum.
 
     Raises:
-        DatasetError: the file is missing or fails its check.
+        DatasetError: the file is missing, damaged, or its arrays do not match its checksum.
     """
-    try:
-        with np.load(drop_path, allow_pickle=False) as npz:
-            value = npz[CHECKSUM_KEY]
-        if value.dtype.kind == "U" and value.shape == ():
-            return str(value)
-    except Exception:  # noqa: BLE001 - any damage: let the checked reader name it
-        pass
     return str(read_drop_file(drop_path)[CHECKSUM_KEY])
 
 
 def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray], progress: bool = True,
-                    cache_dir=None, cache: FeatureCache | None = None) -> np.ndarray:
+                    cache_dir=None, cache: FeatureCache | None = None, code=None) -> np.ndarray:
     """(n, ...) features of every drop of an `ObservationDataset` (in its order), each computed from its Observation.
 
-    A drop is read (audio included) only on a cache miss; on a hit only its checksum entry is read.
+    Every drop is read and its checksum verified (hit or miss); its features are computed only on a miss.
 
     Args:
         ds: a `perception.data.observation.ObservationDataset` (any split).
@@ -165,7 +265,9 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
         fn: `Observation -> np.ndarray`, the same shape for every drop. It must use the observation only.
         progress: show a tqdm bar.
         cache_dir: another cache root (default `<dataset>/features`).
-        cache: an existing `FeatureCache` to use (its counters then count these reads); overrides name/config.
+        cache: an existing `FeatureCache` to use (its counters then count these reads); overrides name/config/code.
+        code: the feature code for the key (see `FeatureCache`); default `fn` itself (its module and the project
+            modules it imports).
 
     Returns:
         The stacked features, (n,) + the per-drop shape; (0,) for an empty dataset.
@@ -175,7 +277,8 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
     """
     from perception.data.observation import observation_of
 
-    fc = cache if cache is not None else FeatureCache(ds.path, name, config, cache_dir=cache_dir)
+    fc = cache if cache is not None else FeatureCache(ds.path, name, config, fn if code is None else code,
+                                                      cache_dir=cache_dir)
     subset = ds.subset
     seeds = list(subset.seeds)
     it = range(len(seeds))
@@ -186,10 +289,10 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
     out: list[np.ndarray] = []
     for i in it:
         seed = seeds[i]
-        checksum = stored_checksum(subset.drop_path(seed))
+        drop = subset.load(seed)                    # checked: a drop edited without its checksum raises here
+        checksum = str(drop[CHECKSUM_KEY])
 
-        def compute(seed=seed):
-            drop = subset.load(seed)
+        def compute(drop=drop):
             return fn(observation_of(drop))
 
         value = fc.get(seed, checksum, compute)
@@ -202,4 +305,5 @@ def cached_features(ds, name: str, config: dict, fn: Callable[[Any], np.ndarray]
     return np.stack(out)
 
 
-__all__ = ["FeatureCache", "FeatureCacheError", "cached_features", "config_digest", "stored_checksum", "DatasetError"]
+__all__ = ["FeatureCache", "FeatureCacheError", "cached_features", "code_fingerprint", "config_digest",
+           "stored_checksum", "DatasetError"]
