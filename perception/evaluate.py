@@ -13,7 +13,9 @@ Metrics (`perception.learning.metrics`): task success rate at the scenario's `re
 `--view-height`) and
 at 0.25, 0.30, 0.35, 0.45 m; target displacement error (cm): mean, standard deviation, median; the two-tailed paired
 t-test p-value of each model's per-drop errors against the "multimodal" model's (null for the multimodal model itself
-and when there is no multimodal checkpoint). The object's half-size for the visibility margin is half the scenario's
+and when there is no multimodal checkpoint), and the same p-values Holm-Bonferroni adjusted over the family of the
+baselines compared (`holm_adjust`: every model but the multimodal one whose p-value is defined; six with the shipped
+checkpoints), so that "p < 0.05 against every baseline" holds at a family-wise error rate of 0.05. The object's half-size for the visibility margin is half the scenario's
 `object.size_m`.
 
 JSON report::
@@ -21,7 +23,8 @@ JSON report::
     {"view_height_m": 0.3,
      "models": {"multimodal": {"task_success_rate": f, "task_success_by_height": {"0.25": f, ...},
                                "tde_cm_mean": f, "tde_cm_std": f, "tde_cm_median": f,
-                               "p_value_vs_multimodal": f or null, "n": int}, "b1": {...}, ...}}
+                               "p_value_vs_multimodal": f or null, "p_value_vs_multimodal_holm": f or null,
+                               "n": int}, "b1": {...}, ...}}
 
 (exactly these keys; the markdown table's caption names the dataset, split and drop count.)
 
@@ -57,6 +60,34 @@ N_FIG5 = 4
 
 class EvaluationError(PerceptionError):
     """Bad input to the evaluation: folders, checkpoints, split or model names."""
+
+
+def holm_adjust(p_values: dict) -> dict:
+    """Holm-Bonferroni adjusted p-values of a family of tests: {name: p or None} -> {name: adjusted p or None}.
+
+    The m defined p-values, sorted ascending p_(1) <= ... <= p_(m), get p~_(i) = max_{j <= i} min(1, (m - j + 1) p_(j))
+    (Holm 1979, in its adjusted-p-value form): rejecting every hypothesis with p~ < alpha controls the family-wise
+    error rate at alpha. Adjusted values are >= the raw ones, at most 1 and in the raw values' order. None entries
+    (undefined tests) stay None and do not count in m; ties keep their input order.
+
+    Raises:
+        EvaluationError: a p-value is not a number in [0, 1].
+    """
+    defined = []
+    for name, p in p_values.items():
+        if p is None:
+            continue
+        if isinstance(p, bool) or not isinstance(p, (int, float, np.floating)) or not (0.0 <= float(p) <= 1.0):
+            raise EvaluationError(f"p-value of {name!r} is {p!r}; a p-value is a number in [0, 1]")
+        defined.append((float(p), name))
+    defined.sort(key=lambda pn: pn[0])                  # stable: ties keep their order
+    m = len(defined)
+    out: dict = {name: None for name in p_values}
+    running = 0.0
+    for j, (p, name) in enumerate(defined):
+        running = max(running, min(1.0, (m - j) * p))
+        out[name] = running
+    return out
 
 
 def find_checkpoints(folder) -> list[Path]:
@@ -144,9 +175,11 @@ def evaluate(ds: ObservationDataset, models: dict, view_height_m: float, object_
         entry = summarise(errors[name], by_h, view_height_m)
         entry["p_value_vs_multimodal"] = (paired_p_value(errors[name], errors[REFERENCE])
                                           if REFERENCE in models and name != REFERENCE else None)
-        n_drops = entry.pop("n")
-        entry["n"] = n_drops                      # the documented key order
         out_models[name] = entry
+    holm = holm_adjust({k: v["p_value_vs_multimodal"] for k, v in out_models.items()})
+    for name, entry in out_models.items():
+        entry["p_value_vs_multimodal_holm"] = holm[name]
+        entry["n"] = entry.pop("n")               # the documented key order
     report = {"view_height_m": float(view_height_m), "models": out_models}
     info = {"dataset": str(ds.path), "split": ds.split if ds.split is not None else "all", "n_drops": n,
             "object_half_size_m": float(object_half_size_m),
@@ -155,22 +188,26 @@ def evaluate(ds: ObservationDataset, models: dict, view_height_m: float, object_
             "truth_complete_px": truth_px, "seeds": ds.seeds}
 
 
+def format_p(p: float | None) -> str:
+    """A p-value for a table: '-' when undefined, 3 significant digits in e-notation below 0.001."""
+    return "-" if p is None else (f"{p:.2e}" if p < 1e-3 else f"{p:.3f}")
+
+
 def markdown_table(report: dict, info: dict) -> str:
     """The report as a markdown table (Table 1); `info` names the dataset, split and drop count."""
     vh = report["view_height_m"]
     heights = [k for k in next(iter(report["models"].values()))["task_success_by_height"]] if report["models"] else []
     others = [h for h in heights if h != height_key(vh)]
     head = (f"| model | task success @ {vh:.2f} m | " + " | ".join(f"@ {h} m" for h in others)
-            + " | TDE mean (cm) | TDE std (cm) | TDE median (cm) | p vs multimodal | n |")
+            + " | TDE mean (cm) | TDE std (cm) | TDE median (cm) | p vs multimodal | p (Holm) | n |")
     sep = "|" + "---|" * (head.count("|") - 1)
     rows = [f"Evaluated on {info['dataset']} ({info['split']}, {info['n_drops']} drops); task success with the "
             f"wrist camera {vh:.2f} m above the table over the predicted end point.", "", head, sep]
     for name, m in report["models"].items():
-        p = m["p_value_vs_multimodal"]
-        ps = "-" if p is None else (f"{p:.2e}" if p < 1e-3 else f"{p:.3f}")
         rows.append(f"| {name} | {100 * m['task_success_rate']:.1f} % | "
                     + " | ".join(f"{100 * m['task_success_by_height'][h]:.1f} %" for h in others)
-                    + f" | {m['tde_cm_mean']:.2f} | {m['tde_cm_std']:.2f} | {m['tde_cm_median']:.2f} | {ps} | "
+                    + f" | {m['tde_cm_mean']:.2f} | {m['tde_cm_std']:.2f} | {m['tde_cm_median']:.2f} | "
+                      f"{format_p(m['p_value_vs_multimodal'])} | {format_p(m['p_value_vs_multimodal_holm'])} | "
                       f"{m['n']} |")
     return "\n".join(rows) + "\n"
 

@@ -14,7 +14,7 @@ from perception.learning.metrics import displacement_error_cm
 from perception.models.b1 import B1
 
 ENTRY_KEYS = ["task_success_rate", "task_success_by_height", "tde_cm_mean", "tde_cm_std", "tde_cm_median",
-              "p_value_vs_multimodal", "n"]
+              "p_value_vs_multimodal", "p_value_vs_multimodal_holm", "n"]
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,10 @@ def test_report_and_plots(tiny_dataset, ckpt_dir, tmp_path, capsys):
         assert m["task_success_rate"] == m["task_success_by_height"]["0.30"]
         assert 0.0 <= m["task_success_rate"] <= 1.0 and m["tde_cm_median"] >= 0
     assert rep["models"]["multimodal"]["p_value_vs_multimodal"] is None
+    assert rep["models"]["multimodal"]["p_value_vs_multimodal_holm"] is None
     assert 0.0 <= rep["models"]["b1"]["p_value_vs_multimodal"] <= 1.0
+    raw = {k: m["p_value_vs_multimodal"] for k, m in rep["models"].items()}
+    assert {k: m["p_value_vs_multimodal_holm"] for k, m in rep["models"].items()} == evaluate.holm_adjust(raw)
     # B1's figures equal the metric applied to B1's own predictions
     ds = ObservationDataset(tiny_dataset)
     preds = B1().predict_batch([ds.observation(i) for i in range(len(ds))], ds.calibration)
@@ -53,7 +56,9 @@ def test_report_and_plots(tiny_dataset, ckpt_dir, tmp_path, capsys):
     assert rep["models"]["b1"]["tde_cm_mean"] == pytest.approx(err.mean())
     assert rep["models"]["b1"]["tde_cm_std"] == pytest.approx(err.std())
     md = (tmp_path / "t.md").read_text()
-    assert "| b6 |" in md and "10 drops" in md
+    assert "| b6 |" in md and "10 drops" in md and "| p (Holm) |" in md
+    b1_row = next(r for r in md.splitlines() if r.startswith("| b1 |")).split(" | ")
+    assert b1_row[-2] == evaluate.format_p(rep["models"]["b1"]["p_value_vs_multimodal_holm"])
     for f in ("fig5_trajectories.png", "errors_b1.png", "errors_b6.png", "errors_multimodal.png", "paired_b1.png",
               "paired_b6.png"):
         assert (tmp_path / "plots" / f).stat().st_size > 1000
@@ -90,3 +95,48 @@ def test_bad_input(tiny_dataset, ckpt_dir, tmp_path, capsys):
     _bad(["--data", str(tiny_dataset), "--checkpoints", str(corrupt)], capsys, "not a readable checkpoint")
     _bad(base + ["--split", "holdout"], capsys, "--split 'holdout' is not valid")
     _bad(base + ["--models", "b9"], capsys, "no checkpoint for b9")
+
+
+def test_holm_against_a_hand_computed_example():
+    # sorted: d .005 a .01 c .03 b .031 e .6 f .5 -> times 6 5 4 3 2 1: .03 .05 .12 .093 1.2 .5
+    # running max, capped at 1: .03 .05 .12 .12 1 1
+    raw = {"a": 0.01, "b": 0.031, "c": 0.03, "d": 0.005, "e": 0.6, "f": 0.5, "multimodal": None}
+    adj = evaluate.holm_adjust(raw)
+    assert list(adj) == list(raw) and adj["multimodal"] is None
+    expected = {"a": 0.05, "b": 0.12, "c": 0.12, "d": 0.03, "e": 1.0, "f": 1.0}
+    for k, v in expected.items():
+        assert adj[k] == pytest.approx(v, abs=1e-12), k
+    assert evaluate.holm_adjust({"x": None}) == {"x": None}
+    assert evaluate.holm_adjust({"x": 0.02}) == {"x": 0.02}                  # a family of one: unchanged
+
+
+def test_holm_against_its_definition():
+    """Adjusted p's are >= raw, <= 1, in the raw order, and p~ <= alpha exactly for the hypotheses Holm's step-down
+    procedure rejects at level alpha (reject H_(i) iff p_(j) <= alpha / (m - j + 1) for every j <= i)."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        m = int(rng.integers(1, 8))
+        p = rng.uniform(0, 1, m) ** rng.uniform(0.5, 4)
+        if rng.random() < 0.3:
+            p[rng.integers(0, m)] = p[0]                                     # ties
+        names = [f"m{i}" for i in range(m)]
+        adj = evaluate.holm_adjust(dict(zip(names, p.tolist())))
+        a = np.array([adj[n] for n in names])
+        assert np.all(a >= p - 1e-15) and np.all(a <= 1.0)
+        order = np.argsort(p, kind="stable")
+        assert np.all(np.diff(a[order]) >= -1e-15)
+        for alpha in (0.001, 0.01, 0.05, 0.2, 0.5):
+            rejected = set()
+            for j, i in enumerate(order):
+                if p[i] <= alpha / (m - j):
+                    rejected.add(names[i])
+                else:
+                    break
+            assert {n for n in names if adj[n] <= alpha * (1 + 1e-12)} == rejected
+
+
+def test_holm_refuses_a_bad_p_value():
+    with pytest.raises(evaluate.EvaluationError, match="p-value of 'b2'"):
+        evaluate.holm_adjust({"b2": 1.5})
+    with pytest.raises(evaluate.EvaluationError, match="number in"):
+        evaluate.holm_adjust({"b2": float("nan")})
