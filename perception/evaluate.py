@@ -130,6 +130,30 @@ def load_models(files: list[Path], only: list[str] | None = None) -> dict:
     return dict(sorted(models.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0])))
 
 
+def predict_each(model, observations: list, calibration) -> list:
+    """One answer per drop: its `Prediction`, or the exception the model raised for it (a `PredictionError` with its
+    reason, or any other exception: an untyped failure, itself a finding). The batch is tried first; when it raises,
+    each drop is tried alone, so one drop the model refuses does not cost the others their answers."""
+    try:
+        return list(model.predict_batch(observations, calibration))
+    except Exception:  # noqa: BLE001 - find which drops fail, and how
+        pass
+    out = []
+    for obs in observations:
+        try:
+            out.append(model.predict_batch([obs], calibration)[0])
+        except Exception as exc:  # noqa: BLE001 - reported per drop by the caller
+            out.append(exc)
+    return out
+
+
+def model_entry(errors_cm: np.ndarray, pred_xy: np.ndarray, truth_pos: np.ndarray, calibration, view_height_m: float,
+                object_half_size_m: float) -> dict:
+    """One model's report entry without p-values (`summarise`'s keys) for its (n,) errors and (n, 2) predictions."""
+    by_h = task_success_by_height(pred_xy, truth_pos, calibration, view_height_m, object_half_size_m)
+    return summarise(errors_cm, by_h, view_height_m)
+
+
 def evaluate(ds: ObservationDataset, models: dict, view_height_m: float, object_half_size_m: float,
              chunk: int = 32, progress: bool = True) -> dict:
     """Run every model on every drop of `ds`; returns the per-drop arrays and the report.
@@ -171,8 +195,7 @@ def evaluate(ds: ObservationDataset, models: dict, view_height_m: float, object_
     errors = {k: displacement_error_cm(pred_xy[k], truth_xy) for k in models}
     out_models = {}
     for name, model in models.items():
-        by_h = task_success_by_height(pred_xy[name], truth_pos, calib, view_height_m, object_half_size_m)
-        entry = summarise(errors[name], by_h, view_height_m)
+        entry = model_entry(errors[name], pred_xy[name], truth_pos, calib, view_height_m, object_half_size_m)
         entry["p_value_vs_multimodal"] = (paired_p_value(errors[name], errors[REFERENCE])
                                           if REFERENCE in models and name != REFERENCE else None)
         out_models[name] = entry
@@ -298,6 +321,20 @@ def _paired_plots(errors: dict, folder: Path, plt) -> list[Path]:
     return written
 
 
+def scoring_settings(ds: ObservationDataset, view_height_m: float | None = None) -> tuple[float, float]:
+    """(view height (m), object half-size (m)) for scoring a dataset: `view_height_m`, or the scenario's
+    `recovery.view_height_m`; half the scenario's `object.size_m`.
+
+    Raises:
+        EvaluationError: the view height is not in (0, 5] m.
+    """
+    scenario = ds.drops.manifest.get("scenario", {})
+    view_h = view_height_of(scenario) if view_height_m is None else view_height_m
+    if not (np.isfinite(view_h) and 0.0 < view_h <= 5.0):
+        raise EvaluationError(f"--view-height {view_h!r} must be in (0, 5] m")
+    return float(view_h), float(scenario.get("object", {}).get("size_m", 0.03)) / 2.0
+
+
 def _error(msg: str) -> None:
     print(f"error: {' '.join(str(msg).split())}", file=sys.stderr)
 
@@ -342,13 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         ds = ObservationDataset(args.data, split=None if args.split == "all" else args.split)
         if len(ds) == 0:
             raise EvaluationError(f"{args.data}: the {args.split} split holds no drops")
-        scenario = ds.drops.manifest.get("scenario", {})
-        view_h = args.view_height
-        if view_h is None:
-            view_h = view_height_of(scenario)
-        if not (np.isfinite(view_h) and 0.0 < view_h <= 5.0):
-            raise EvaluationError(f"--view-height {view_h!r} must be in (0, 5] m")
-        half = float(scenario.get("object", {}).get("size_m", 0.03)) / 2.0
+        view_h, half = scoring_settings(ds, args.view_height)
         models = load_models(find_checkpoints(args.checkpoints), args.models)
         result = evaluate(ds, models, view_h, half, chunk=args.chunk, progress=not args.quiet)
         report = result["report"]
