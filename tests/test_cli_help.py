@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 CLIS = ["demo.run", "sim.drop", "sim.drop_stats", "perception.dataset", "perception.train", "perception.evaluate",
-        "perception.finetune", "perception.ensemble", "perception.models.b6"]
+        "perception.finetune", "perception.ensemble", "perception.models.b6", "perception.robustness"]
 SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": []}
 BENCHES = ["sim_throughput", "dataset_throughput", "inference", "training", "episode", "soak", "cli_help"]
 HEAVY = ("torch", "pybullet", "pinocchio", "numba", "sklearn", "scipy.signal", "matplotlib", "cv2")

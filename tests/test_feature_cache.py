@@ -177,3 +177,14 @@ def test_a_drop_edited_after_caching_is_refused_on_a_hit_and_on_a_miss(tiny_data
     with pytest.raises(DatasetError, match="checksum mismatch"):
         stored_checksum(path)                                            # the torch dataset's cache key
     assert cached.shape == (len(ds), 2)
+
+
+def test_feature_code_without_a_source_file_is_fingerprinted_by_its_code(monkeypatch):
+    """Features defined in `python -c` or a notebook (a module with no file) are keyed by their compiled code."""
+    import types
+
+    mod = types.ModuleType("fc_no_source")
+    monkeypatch.setitem(sys.modules, "fc_no_source", mod)
+    exec("def f(obs):\n    return 1.0\n\ndef g(obs):\n    return 2.0\n", mod.__dict__)
+    assert code_fingerprint(mod.f)[0] == code_fingerprint(mod.f)[0] != code_fingerprint(mod.g)[0]
+    assert code_fingerprint(mod.f)[1] == []

@@ -39,6 +39,7 @@ import functools
 import importlib
 import importlib.util
 import json
+import marshal
 import re
 import sys
 import types
@@ -138,6 +139,16 @@ def code_fingerprint(code) -> tuple[str, list[str]]:
                                 "depend on")
     roots = tuple(sorted({_module_of(c).__name__ for c in items}))
     digest, modules = _fingerprint_of(roots)
+    unsourced = [c for c in items if _source_file(_module_of(c).__name__) is None]
+    if unsourced:                               # defined in __main__ of `python -c`, a notebook: hash the code itself
+        h = hashlib.sha256(digest.encode())
+        for c in unsourced:
+            code = getattr(getattr(c, "__func__", c), "__code__", None)
+            if code is None:
+                raise FeatureCacheError(f"feature code {c!r}: its module has no source file and it has no code "
+                                        f"object to fingerprint; define it in a module")
+            h.update(marshal.dumps(code))
+        digest = h.hexdigest()
     return digest, list(modules)
 
 
