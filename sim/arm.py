@@ -182,8 +182,10 @@ class SimulatedArm:
                                      maxVelocity=float(self.velocity_limits[k]), physicsClientId=self._cid)
         self._q_target = np.array(q, dtype=float).reshape(7)
 
-    def command_fingers(self, position_m: float, force_n: float | None = None) -> None:
-        """Drive both fingers towards `position_m` (m per finger) with at most `force_n` (N; None = the default)."""
+    def command_fingers(self, position_m: float, force_n: float | None = None,
+                        max_velocity_m_s: float | None = None) -> None:
+        """Drive both fingers towards `position_m` (m per finger) with at most `force_n` (N; None = the default) and
+        at most `max_velocity_m_s` (m/s per finger; None = the URDF's velocity limit)."""
         force = self.finger_force_n if force_n is None else float(force_n)
         self.check_finger_force(force)
         lo, hi = float(self.finger_lower_m.max()), float(self.finger_upper_m.min())
@@ -192,7 +194,8 @@ class SimulatedArm:
         c, body = self.client, self.body_id
         for j in self.finger_joints:
             c.setJointMotorControl2(body, j, pb.POSITION_CONTROL, targetPosition=float(position_m), force=force,
-                                    maxVelocity=self.finger_velocity_limit_m_s)
+                                    maxVelocity=self.finger_velocity_limit_m_s if max_velocity_m_s is None
+                                    else min(float(max_velocity_m_s), self.finger_velocity_limit_m_s))
         self._finger_target_m = float(position_m)
 
     def check_finger_force(self, force_n: float) -> None:

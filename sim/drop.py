@@ -44,6 +44,12 @@ class DropRecord:
         audio: the 7-channel clip or None.
         rest_time_s: when the object came to rest (None: not within the duration).
         left_table / hit_robot: the object fell off the table / touched the arm after the release.
+        true_release_camera: the wrist camera where it really was at the release; `release_camera` is the one the
+            robot's hand-eye calibration believes (the same object under `ideal`; off by the drawn error under
+            `realistic`, `sim.realism.camera.believed_camera`).
+        realism: what the `realistic` preset drew for this drop (`sim.realism.draw.SensorDraw`), None under `ideal`.
+        lost_frames: indices (in the nominal 1/fps sequence) of the frames the stream lost; frame_times_s and the
+            frames hold the others only.
     """
 
     scenario: Scenario
@@ -64,6 +70,13 @@ class DropRecord:
     hit_robot: bool
     boards: list = field(default_factory=list)
     timings_s: dict = field(default_factory=dict)
+    true_release_camera: PinholeCamera | None = None
+    realism: object | None = None
+    lost_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def __post_init__(self) -> None:
+        if self.true_release_camera is None:
+            self.true_release_camera = self.release_camera
 
     @property
     def end_position_m(self) -> np.ndarray:
@@ -98,12 +111,12 @@ class DropRecord:
     @property
     def ends_outside_wrist_view(self) -> bool:
         """The object's resting centre lies outside the wrist camera's initial image."""
-        return not bool(self.release_camera.in_view(self.end_position_m[None])[0])
+        return not bool(self.true_release_camera.in_view(self.end_position_m[None])[0])
 
     @property
     def ever_left_wrist_view(self) -> bool:
         """The object's centre was outside the wrist camera's initial image at some time after the release."""
-        return not bool(self.release_camera.in_view(self.position_m).all())
+        return not bool(self.true_release_camera.in_view(self.position_m).all())
 
 
 def simulate_drop(scenario: Scenario, seed: int, cameras: tuple[str, ...] = CAMERAS, audio: bool = True,
@@ -134,15 +147,28 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
     physics for the clip's duration while rendering `cameras` at the frame rate, synthesise the audio when `audio`.
 
     The loop `simulate_drop` (and so the dataset generator) and `sim.episode_drop` share; `t_start` is the
-    `time.perf_counter()` at which the caller started, for the record's timing.
+    `time.perf_counter()` at which the caller started, for the record's timing. Under the `realistic` sensor preset
+    the drop's realism values are drawn from their own stream (`sim.realism.draw`) and the table material, finger
+    opening, cameras and audio follow them; under `ideal` none of that code runs.
     """
     from sim.audio.synth import synthesize_drop_audio
     from sim.world import drop_seeds
 
     ph = scenario.physics
     rng_release, rng_audio = drop_seeds(seed)
+    draw = None
+    if scenario.sensors.realistic:
+        from sim.realism.draw import draw_sensors
+        from sim.realism.physics import apply_table_material, finger_speed_mps
+
+        draw = draw_sensors(scenario.sensors, seed, scenario.table.center_xy_m, scenario.table.size_m)
+        apply_table_material(world, draw.physics)
     disturbance = world.prepare_release(rng_release)
-    world.release()
+    if draw is None:
+        world.release()
+    else:
+        pads_m = world.link_pose(world.robot.grasp_frame)[:3, 3].copy()   # where the gripper's click comes from
+        world.release(finger_speed_mps(draw.physics))
     wrist_cam, ceiling_cam = world.release_camera, world.ceiling_camera
     t_built = time.perf_counter()
 
@@ -150,6 +176,12 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
     fps = scenario.wrist_camera.fps
     n_frames = int(round(ph.duration_s * fps))
     frame_step = [int(round(k / fps / ph.time_step_s)) for k in range(n_frames)]
+    realistic_cams = None
+    if draw is not None and cameras:
+        from sim.realism.camera import RealisticCameras
+
+        realistic_cams = RealisticCameras(world, {c: {"wrist": wrist_cam, "ceiling": ceiling_cam}[c] for c in cameras},
+                                          draw.camera, scenario.sensors.camera, frame_step, ph.time_step_s)
 
     t_s = np.empty(n_steps + 1)
     pos = np.empty((n_steps + 1, 3))
@@ -169,7 +201,15 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
                     settled_step = n
             t_s[n] = n * ph.time_step_s
             pos[n], quat[n] = state.position_m, state.quaternion_xyzw
+        if realistic_cams is not None:
+            t0 = time.perf_counter()
+            realistic_cams.at_step(n, settled_step is not None)
+            render_s += time.perf_counter() - t0
         while k_frame < n_frames and frame_step[k_frame] == n:
+            if realistic_cams is not None:
+                frame_times.append(n * ph.time_step_s)
+                k_frame += 1
+                continue
             t0 = time.perf_counter()
             frame_times.append(n * ph.time_step_s)
             static = settled_step is not None and k_frame > 0
@@ -178,12 +218,28 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
                     frames[name].append(frames[name][-1] if static else world.render(cam))
             render_s += time.perf_counter() - t0
             k_frame += 1
+    lost = np.zeros(0, dtype=np.int64)
+    true_wrist_cam = wrist_cam
+    if draw is not None:
+        from sim.realism.camera import believed_camera
+
+        wrist_cam = believed_camera(true_wrist_cam, draw.camera)
+        if realistic_cams is not None:
+            t0 = time.perf_counter()
+            frames, frame_times, lost = realistic_cams.finish()
+            render_s += time.perf_counter() - t0
     t_physics = time.perf_counter()
 
     clip = None
     if audio:
-        clip = synthesize_drop_audio(world.contacts, scenario.audio, scenario.microphones,
-                                     world.geometry.mass_kg, world.motor_positions_m(), rng_audio)
+        audio_cfg, mic_cfg, effects = scenario.audio, scenario.microphones, None
+        if draw is not None:
+            from sim.realism.audio import AudioEffects, realistic_configs
+
+            audio_cfg, mic_cfg = realistic_configs(audio_cfg, mic_cfg, draw, scenario.table.height_m)
+            effects = AudioEffects(draw, draw.camera.av_offset_s, pads_m)
+        clip = synthesize_drop_audio(world.contacts, audio_cfg, mic_cfg, world.geometry.mass_kg,
+                                     world.motor_positions_m(), rng_audio, effects=effects)
     t_end = time.perf_counter()
     left_table = not world.on_table(pos[-1])
     return DropRecord(
@@ -193,6 +249,7 @@ def run_drop_in(world: DropWorld, scenario: Scenario, seed: int, cameras, audio:
         t_s=t_s, position_m=pos, quaternion_xyzw=quat, contacts=world.contacts, audio=clip,
         release_camera=wrist_cam, ceiling_camera=ceiling_cam, rest_time_s=world.rest_time_s,
         left_table=left_table, hit_robot=world.hit_robot, boards=list(world.boards),
+        true_release_camera=true_wrist_cam, realism=draw, lost_frames=lost,
         timings_s={"setup": t_built - t_start, "physics": t_physics - t_built - render_s, "render": render_s,
                    "audio": t_end - t_physics, "total": t_end - t_start})
 

@@ -19,6 +19,7 @@ from rig.mic_array import MicArrayConfig
 from robots.description import available_descriptions
 from sim.audio.config import AudioConfig
 from sim.errors import ScenarioError
+from sim.realism.config import SensorsConfig
 
 
 @dataclass(frozen=True)
@@ -205,7 +206,8 @@ class RecoveryConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio."""
+    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones, audio and the
+    sensor-realism preset (`sensors`, `sim.realism.config`: `ideal` unless the file says otherwise)."""
 
     name: str = "unnamed"
     description: str = ""
@@ -220,6 +222,7 @@ class Scenario:
     microphones: MicArrayConfig = MicArrayConfig()
     audio: AudioConfig = AudioConfig()
     recovery: RecoveryConfig = RecoveryConfig()
+    sensors: SensorsConfig = SensorsConfig()
 
     def validate(self) -> None:
         if self.robot not in available_descriptions() and not Path(self.robot).is_file():

@@ -333,21 +333,25 @@ class DropWorld:
         self.release_camera = self.wrist_camera()
         return dist
 
-    def release(self) -> None:
-        """Open the fingers at once and give the object its release velocities. Sim time is 0 at this instant.
+    def release(self, finger_speed_mps: float | None = None) -> None:
+        """Open the fingers and give the object its release velocities. Sim time is 0 at this instant.
 
-        The accidental drop is modelled as the fingers snapping open (their joints are set to open, the arm's are
-        left where they are and keep their motor targets), as in the calibrated datasets; from here on nothing is
-        teleported.
+        By default (the `ideal` preset) the accidental drop is modelled as the fingers snapping open (their joints are
+        set to open, the arm's are left where they are and keep their motor targets), as in the calibrated datasets;
+        with `finger_speed_mps` (m/s per finger, `realistic`) their motors drive them open at that speed instead.
+        From here on nothing is teleported.
         """
         if self.released:
             raise RuntimeError("the object was already released")
         d = self._disturbance
         if d is None:
             raise RuntimeError("call prepare_release(rng) before release() (or it failed: see its error)")
-        for j in self.arm.finger_joints:
-            self.client.resetJointState(self.arm.body_id, j, float(self.robot.finger_open_m))
-        self.arm.command_fingers(self.robot.finger_open_m)
+        if finger_speed_mps is None:
+            for j in self.arm.finger_joints:
+                self.client.resetJointState(self.arm.body_id, j, float(self.robot.finger_open_m))
+            self.arm.command_fingers(self.robot.finger_open_m)
+        else:
+            self.arm.command_fingers(self.robot.finger_open_m, max_velocity_m_s=finger_speed_mps)
         self.client.resetBaseVelocity(self.object_id, d.linear_velocity_mps.tolist(),
                                       d.angular_velocity_rad_s.tolist())
         self.released = True

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import signal as ssig
@@ -32,6 +33,9 @@ from sim.audio.noise import background_pressure, self_noise
 from sim.audio.propagation import PAD, render_batch, table_image_paths
 from sim.audio.room import RoomReverb
 from sim.contacts import ContactLog
+
+if TYPE_CHECKING:
+    from sim.realism.audio import AudioEffects
 
 FRICTION_GROUP_M = 0.05  # sliding frames in one grid cell of this size share one modal response
 
@@ -169,7 +173,7 @@ class _Mixer:
 
 def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config: MicArrayConfig,
                           object_mass_kg: float, motor_positions_m: np.ndarray,
-                          rng: np.random.Generator) -> AudioClip:
+                          rng: np.random.Generator, effects: AudioEffects | None = None) -> AudioClip:
     """Synthesise the array's clip of one drop from its contact events.
 
     Args:
@@ -179,6 +183,9 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
         object_mass_kg: mass of the dropped object (kg); scales the object's modes and contact durations.
         motor_positions_m: (K, 3) world positions of the arm's joints, the motor-noise sources (K may be 0).
         rng: the drop's audio generator; the same state gives a bitwise identical clip.
+        effects: a `realistic` drop's additions (`sim.realism.audio.AudioEffects`: room noise, the gripper click,
+            distributed table radiation, channel gain and phase errors, an audio-video offset); None (`ideal`) leaves
+            the clip as it always was, and `rng` is drawn from the same way either way.
 
     Returns:
         An AudioClip of config.duration_s covering sim times [start_time_s, start_time_s + duration_s).
@@ -196,6 +203,8 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
 
     lead = float(rng_clock.uniform(*config.clock.lead_range_s))
     start_time = -lead
+    # The clip claims to start at start_time; with an audio-video offset its content was recorded from another time.
+    t0 = start_time if effects is None else start_time - effects.av_offset_s
     gain_db = rng_array.normal(0.0, mic_config.gain_mismatch_db_std, N_MICS)
     delay_offsets = rng_array.normal(0.0, mic_config.delay_mismatch_std_s, N_MICS)
     room = RoomReverb(config.room, mics, fs, config.speed_of_sound_mps, rng_room) if config.room.enabled else None
@@ -203,17 +212,29 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
 
     imp_cfg = config.impact
     for impact in contacts.impacts(imp_cfg.min_approach_speed_mps):
-        start = (impact.t_s - start_time) * fs
+        start = (impact.t_s - t0) * fs
         offsets, impulses, durations = draw_hits(impact.impulse_Ns, impact.approach_speed_mps, mass, imp_cfg,
                                                  rng_impact)
         if start >= n:
             continue
         force = force_train(offsets, impulses, durations, fs, imp_cfg.contact_pulse)
         h = modal_response(impact.surface, impact.position_m, mass, imp_cfg, fs)
-        mixer.add_event(h, force[None, :], np.array([start]), np.asarray(impact.position_m, dtype=float)[None, :])
+        position = np.asarray(impact.position_m, dtype=float)[None, :]
+        if effects is None or impact.surface != "table" or len(effects.draw.audio.radiator_xy_m) == 0:
+            mixer.add_event(h, force[None, :], np.array([start]), position)
+        else:   # the plate's response also leaves from points spread over the top, not only the contact point
+            share, radiators = effects.draw.audio.radiator_share, effects.radiators_m()
+            pieces = np.vstack([force[None, :] * (1.0 - share),
+                                np.repeat(force[None, :] * (share / len(radiators)), len(radiators), axis=0)])
+            mixer.add_event(h, pieces, np.full(len(pieces), start), np.vstack([position, radiators]))
+
+    if effects is not None:   # the gripper's opening click at the release (t = 0), from the pads
+        click = effects.click(fs)
+        mixer.add_event(np.ones(1), click[None, :], np.array([(0.0 - t0) * fs]),
+                        np.asarray(effects.click_position_m, dtype=float)[None, :])
 
     if config.friction.enabled:
-        frames = friction_frames(contacts, config.friction, start_time, n, fs, imp_cfg.min_approach_speed_mps)
+        frames = friction_frames(contacts, config.friction, t0, n, fs, imp_cfg.min_approach_speed_mps)
         forces = friction_force(frames, config.friction, fs, rng_friction)
         if len(frames):
             cells = np.floor(frames.position_m / FRICTION_GROUP_M).astype(np.int64)
@@ -233,7 +254,14 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
     acoustic = mixer.acoustic
     acoustic += background_pressure(mics, motors, config.noise, imp_cfg.table, n, fs, config.speed_of_sound_mps,
                                     rng_noise, delay_offsets)
-    samples = acoustic * (fs_per_pa(config.sensitivity_dbfs_at_94db_spl) * 10.0 ** (gain_db / 20.0))[:, None]
+    if effects is None:
+        samples = acoustic * (fs_per_pa(config.sensitivity_dbfs_at_94db_spl) * 10.0 ** (gain_db / 20.0))[:, None]
+    else:
+        from sim.realism.audio import apply_channel_errors
+
+        acoustic += effects.noise_pressure(mics, n, fs, config.speed_of_sound_mps)
+        samples = apply_channel_errors(acoustic * fs_per_pa(config.sensitivity_dbfs_at_94db_spl), effects.gain_db,
+                                       effects.draw.audio.mic_phase_deg)
     if config.noise.self_noise_enabled:
         samples += self_noise(N_MICS, n, config.noise.self_noise_dbfs, rng_noise)
     np.clip(samples, -1.0, 1.0, out=samples)
