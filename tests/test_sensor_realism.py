@@ -122,3 +122,306 @@ def test_realism_stream_is_independent_of_the_drop_streams():
     r2, _ = drop_seeds(70_000)
     draw_sensors(cfg, 70_000, (0.45, 0.0), (1.4, 1.0))
     assert r1.random() == r2.random()
+
+
+# --- audio effects ---------------------------------------------------------------------------------------------
+QUIET = {"noise_level_dba_range": (0.0, 0.0), "motor_level_db_spl_at_1m_range": (0.0, 0.0)}
+
+
+def _a_weight_db(f):
+    """A-weighting in dB (IEC 61672-1 closed form), written out here rather than imported from the code."""
+    f2 = np.maximum(np.asarray(f, dtype=float), 1e-3) ** 2
+    ra = 12194.0 ** 2 * f2 ** 2 / ((f2 + 20.6 ** 2) * np.sqrt((f2 + 107.7 ** 2) * (f2 + 737.9 ** 2)) * (f2 + 12194.0 ** 2))
+    return 20 * np.log10(ra) + 2.0
+
+
+def _welch_dba(x, fs):
+    """A-weighted level (dB re 20 uPa) of pressure signals (M, N) from Welch's PSD estimate, mean over channels."""
+    from scipy.signal import welch
+
+    f, psd = welch(x, fs=fs, nperseg=8192, axis=-1)
+    power = np.sum(psd * 10 ** (_a_weight_db(f) / 10), axis=-1) * (f[1] - f[0])
+    return 10 * np.log10(np.mean(power) / (20e-6) ** 2)
+
+
+@pytest.mark.parametrize("level_dba, weights", [(35.0, (1, 0, 0, 0)), (50.0, (0, 1, 0, 0)), (58.0, (0, 0, 1, 0)),
+                                                (65.0, (0.25, 0.25, 0.25, 0.25)), (44.0, (0, 0, 0, 1))])
+def test_room_noise_has_the_drawn_a_weighted_level(level_dba, weights):
+    from rig.mic_array import MicArrayConfig, mic_positions_m
+    from sim.realism.audio import room_noise
+
+    fs, n = 48000, 48000 * 2
+    x = room_noise(mic_positions_m(MicArrayConfig()), n, fs, 343.0, level_dba, weights, 150.0,
+                   np.random.default_rng(3))
+    assert x.shape == (7, n)
+    assert abs(_welch_dba(x, fs) - level_dba) < 0.2      # Welch's estimate against the exact scaling
+    # A diffuse field: neighbouring channels 40 mm apart are correlated at low frequencies, not identical.
+    c = np.corrcoef(x[0], x[1])[0, 1]
+    assert 0.05 < c < 0.999
+
+
+def test_noise_spectra_differ_where_their_sources_do():
+    from sim.realism.audio import component_psd
+
+    f = np.array([100.0, 150.0, 165.0, 500.0, 4000.0])
+    fan = component_psd("fans", f, 150.0)
+    assert fan[1] > 50 * fan[4] and fan[1] > 10 * fan[2]      # the blade-pass tone stands out
+    vent = component_psd("ventilation", f, 150.0)
+    assert np.isclose(10 * np.log10(vent[3] / vent[4]), 15.0, atol=0.01)   # -5 dB/octave over 3 octaves
+    babble = component_psd("babble", f, 150.0)
+    assert babble[3] > 10 * babble[4]
+    with pytest.raises(ValueError, match="ventilation, fans, babble, machinery"):
+        component_psd("traffic", f, 150.0)
+
+
+def test_channel_gain_and_phase_are_the_drawn_ones(cube):
+    """The same drop with and without channel errors: per channel, the cross-spectrum of the two clips is a gain of
+    the drawn dB and a delay whose phase at 1 kHz is the drawn angle."""
+    from sim.drop import simulate_drop
+    from sim.realism.draw import draw_sensors
+
+    audio = {**QUIET, "click_level_db_spl_at_1m_range": (-40.0, -40.0)}
+    ref = simulate_drop(_realistic(cube, audio={**audio, "mic_gain_db_limit": 0.0, "mic_phase_deg_limit": 0.0}),
+                        70_009, cameras=())
+    err = simulate_drop(_realistic(cube, audio=audio), 70_009, cameras=())
+    d = err.realism.audio
+    x, y = ref.audio.samples.astype(float), err.audio.samples.astype(float)
+    k = int(np.argmax(np.abs(x[0])))
+    seg = slice(k - 1000, k + 8000)
+    fs = ref.audio.sample_rate
+    X, Y = np.fft.rfft(x[:, seg], axis=1), np.fft.rfft(y[:, seg], axis=1)
+    f = np.fft.rfftfreq(seg.stop - seg.start, 1 / fs)
+    band = (f > 300) & (f < 3000)
+    for m in range(7):
+        gain_db = 10 * np.log10(np.sum(np.abs(Y[m]) ** 2) / np.sum(np.abs(X[m]) ** 2))
+        assert abs(gain_db - d.mic_gain_db[m]) < 0.01      # both clips share the common gain boost
+        cross = Y[m, band] * np.conj(X[m, band])
+        slope = np.polyfit(f[band], np.unwrap(np.angle(cross)), 1, w=np.abs(cross))[0]   # -2 pi tau
+        assert abs(-slope / (2 * np.pi) * 360 * 1000.0 - d.mic_phase_deg[m]) < 0.05
+    for seed in range(70_010, 70_030):
+        d = draw_sensors(SensorsConfig(preset="realistic"), seed, (0.45, 0.0), (1.4, 1.0)).audio
+        assert np.all(np.abs(d.mic_gain_db) <= 1.0) and np.all(np.abs(d.mic_phase_deg) <= 2.0)
+        assert d.mic_gain_db.std() > 0.1 and d.mic_phase_deg.std() > 0.2      # a spread, not one common value
+
+
+def _realistic(cube, audio=None, camera=None, physics=None):
+    cfg = SensorsConfig(preset="realistic")
+    return cube.replace(sensors=dataclasses.replace(
+        cfg, audio=dataclasses.replace(cfg.audio, **(audio or {})),
+        camera=dataclasses.replace(cfg.camera, **(camera or {})),
+        physics=dataclasses.replace(cfg.physics, **(physics or {}))))
+
+
+def test_a_loud_drop_clips_at_full_scale_and_never_beyond(cube):
+    from sim.drop import simulate_drop
+
+    r = simulate_drop(_realistic(cube, audio={"gain_boost_db_range": (30.0, 30.0)}), 70_004, cameras=())
+    x = r.audio.samples
+    assert np.abs(x).max() <= 1.0
+    assert np.count_nonzero(np.abs(x) == 1.0) > 10      # the impact's peaks are cut at full scale
+
+
+def test_av_offset_shifts_the_audio_by_the_drawn_amount(cube):
+    """The same drop (same draws but the offset) with a 10 ms offset: its clip is the other one 480 samples later."""
+    from sim.drop import simulate_drop
+
+    a = simulate_drop(_realistic(cube, audio=QUIET, camera={"av_offset_s_range": (0.0, 0.0)}), 70_005, cameras=())
+    b = simulate_drop(_realistic(cube, audio=QUIET, camera={"av_offset_s_range": (0.01, 0.01)}), 70_005, cameras=())
+    assert a.audio.start_time_s == b.audio.start_time_s        # the clock claims the same start
+    assert np.array_equal(a.position_m, b.position_m)
+    xa, xb = a.audio.samples[0].astype(float), b.audio.samples[0].astype(float)
+    k = int(np.argmax(np.abs(xa)))
+    seg = slice(k - 2000, k + 4000)
+    lags = np.arange(-600, 601)
+    corr = [np.dot(xa[seg], xb[seg.start + lag: seg.stop + lag]) for lag in lags]
+    assert lags[int(np.argmax(corr))] == 480
+    peak = np.abs(xa).max()
+    assert np.abs(xb[480 + seg.start: 480 + seg.stop] - xa[seg]).max() < 0.02 * peak
+
+
+def test_the_gripper_click_sounds_at_the_release(cube):
+    """The same drop with and without the click: the difference (the synthesis is linear below full scale) is the
+    click alone, and it arrives at the release (plus the AV offset) from the pads, 1/r quieter than at 1 m."""
+    from sim.drop import simulate_drop
+
+    level = 75.0
+    loud = simulate_drop(_realistic(cube, audio={**QUIET, "click_level_db_spl_at_1m_range": (level, level)}), 70_006,
+                         cameras=())
+    mute = simulate_drop(_realistic(cube, audio={**QUIET, "click_level_db_spl_at_1m_range": (-40.0, -40.0)}), 70_006,
+                         cameras=())
+    clip, fs = loud.audio, loud.audio.sample_rate
+    diff = loud.audio.samples.astype(float) - mute.audio.samples.astype(float)
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        world.reset(70_006)
+        pads = world.link_pose(world.robot.grasp_frame)[:3, 3]
+    r = np.linalg.norm(clip.mic_positions_m - pads, axis=1)
+    arrival = (0.0 + loud.realism.camera.av_offset_s - clip.start_time_s + r.min() / 343.0) * fs
+    # The fractional-delay kernels ring up to 1 ms (48 samples) ahead of an arrival; nothing comes earlier.
+    win = slice(int(arrival) - 48, int(arrival) + int(0.03 * fs))
+    # Direct sound and early reflections in the first 30 ms; the rest is the room's reverberation of the click.
+    assert np.sum(diff[:, win] ** 2) > 0.6 * np.sum(diff ** 2)
+    assert np.abs(diff[:, :win.start]).max() < 1e-3 * np.abs(diff).max()     # -60 dB: kernel tails only
+    assert win.start <= int(np.argmax(np.abs(diff[0]))) < win.stop
+    # 1 Pa reads 10^(-22/20) FS (the sensitivity); direct path 1/r; the table image and the room add up to 3x; the
+    # rendering's band limit (a taper below Nyquist) takes the top off the click's broadband onset, up to half.
+    expected = 20e-6 * 10 ** (level / 20) / r.min() * 10 ** (-22 / 20)
+    gains = 10 ** ((loud.realism.audio.mic_gain_db.max() + loud.realism.audio.gain_boost_db) / 20)
+    assert 0.5 * expected < np.abs(diff).max() / gains < 3.0 * expected
+
+
+def test_the_room_is_drawn_within_its_ranges_and_holds_the_table(cube):
+    from sim.realism.audio import realistic_configs
+    from sim.realism.draw import draw_sensors
+
+    cfg = SensorsConfig(preset="realistic")
+    rt60s = []
+    for seed in range(70_040, 70_060):
+        d = draw_sensors(cfg, seed, cube.table.center_xy_m, cube.table.size_m)
+        audio, mics = realistic_configs(cube.audio, cube.microphones, d, cube.table.height_m)
+        room = audio.room
+        assert 0.16 <= room.rt60_s <= 0.61 and not room.randomize
+        rt60s.append(room.rt60_s)
+        lo = np.array(cube.table.center_xy_m) - np.array(cube.table.size_m) / 2 + room.world_origin_in_room_m[:2]
+        hi = np.array(cube.table.center_xy_m) + np.array(cube.table.size_m) / 2 + room.world_origin_in_room_m[:2]
+        assert np.all(lo >= 0.5 - 1e-9) and np.all(hi <= np.array(room.size_m[:2]) - 0.5 + 1e-9)
+        assert room.world_origin_in_room_m[2] == cube.table.height_m
+        assert not audio.noise.ambient_enabled and mics.gain_mismatch_db_std == 0.0
+        assert audio.impact.table.youngs_modulus_pa == d.physics.material.youngs_modulus_pa
+    assert np.ptp(rt60s) > 0.2      # a spread of rooms
+
+
+# --- cameras ---------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def clean_frame(cube):
+    from sim.drop import simulate_drop
+
+    return simulate_drop(cube, 70_000, cameras=("wrist",), audio=False).wrist_frames[0]
+
+
+def test_jpeg_artefacts_are_present_and_grow_with_compression(clean_frame):
+    from sim.realism.camera import jpeg_round_trip, psnr_db
+
+    p90, p60, p10 = (psnr_db(jpeg_round_trip(clean_frame, q), clean_frame) for q in (90, 60, 10))
+    assert 30.0 < p60 < p90 < 50.0      # visible but mild artefacts at the stream's qualities
+    assert p10 < p60 - 3.0
+
+
+def test_sensor_noise_has_the_drawn_std():
+    from sim.realism.camera import add_sensor_noise
+
+    grey = np.full((240, 320, 3), 128, np.uint8)
+    for std in (1.0, 4.0):
+        noisy = add_sensor_noise(grey, std, np.random.default_rng(0)).astype(float)
+        assert abs(noisy.std() - np.sqrt(std ** 2 + 1 / 12)) < 0.02 * std      # rounding to levels adds 1/12 level²
+        assert abs(noisy.mean() - 128) < 0.05
+
+
+def test_hand_eye_error_moves_the_image_by_the_drawn_pixels(cube):
+    from sim.realism.camera import believed_camera
+    from sim.realism.draw import draw_sensors
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        world.reset(70_000)
+        true = world.release_camera
+    for seed in range(70_060, 70_066):
+        d = draw_sensors(SensorsConfig(preset="realistic"), seed, (0.45, 0.0), (1.4, 1.0)).camera
+        believed = believed_camera(true, d)
+        k = true.intrinsics
+        T = np.asarray(true.T_world_cam)
+        centre_ray_point = T[:3, 3] + T[:3, 2] * 0.4          # a point on the true optical axis
+        px_true = true.project(centre_ray_point[None])[0]
+        px_believed = believed.project(centre_ray_point[None])[0]
+        np.testing.assert_allclose(px_true, [k.cx, k.cy], atol=1e-6)
+        assert abs(np.linalg.norm(px_believed - px_true) - d.calibration_error_px) < 0.02 * d.calibration_error_px
+        assert 0.5 <= d.calibration_error_px <= 3.0
+
+
+def test_lost_frames_are_missing_and_the_others_keep_their_times(cube):
+    from sim.drop import simulate_drop
+
+    sc = _realistic(cube, camera={"frame_drop_probability_range": (0.3, 0.3)})
+    r = simulate_drop(sc, 70_007, cameras=("wrist",), audio=False)
+    fps, n_nominal = sc.wrist_camera.fps, int(round(sc.physics.duration_s * sc.wrist_camera.fps))
+    kept = np.setdiff1d(np.arange(n_nominal), r.lost_frames)
+    assert 0.15 * n_nominal < len(r.lost_frames) < 0.45 * n_nominal and 0 not in r.lost_frames
+    assert len(r.wrist_frames) == len(r.frame_times_s) == len(kept) == n_nominal - len(r.lost_frames)
+    assert np.all(np.diff(r.frame_times_s) > 0)
+    jitter = sc.sensors.camera.frame_jitter_std_s
+    err = r.frame_times_s - kept / fps
+    assert np.abs(err).max() < 5 * jitter + sc.physics.time_step_s and err.std() > 0.3 * jitter
+
+
+def test_motion_blur_smears_the_falling_object(cube):
+    """With a long exposure a falling cube smears over more pixels than with an (almost) instantaneous one."""
+    from sim.drop import simulate_drop
+
+    common = {"noise_std_range": (0.0, 0.0), "jpeg_quality_range": (100.0, 100.0), "frame_drop_probability_range":
+              (0.0, 0.0), "light_gain_range": (1.0, 1.0)}
+    sharp = simulate_drop(_realistic(cube, camera={**common, "exposure_s_range": (0.0, 0.0)}), 70_008,
+                          cameras=("wrist",), audio=False)
+    blurred = simulate_drop(_realistic(cube, camera={**common, "exposure_s_range": (0.03, 0.03)}), 70_008,
+                            cameras=("wrist",), audio=False)
+    # The cube is (0.8, 0.05, 0.05) red, the table (0.72, 0.62, 0.48): red minus green tells cube pixels (> 100) from
+    # pixels that mix cube and table over the exposure (45-100) and from the table (about 25).
+    def counts(img):
+        rg = img[..., 0].astype(int) - img[..., 1].astype(int)
+        return np.count_nonzero(rg > 100), np.count_nonzero((rg > 45) & (rg <= 100))
+
+    for k in (3, 5, 7):      # 0.1-0.23 s after the release: falling at 1-2.3 m/s
+        full_s, mixed_s = counts(sharp.wrist_frames[k])
+        full_b, mixed_b = counts(blurred.wrist_frames[k])
+        assert mixed_b > 2.0 * mixed_s and full_b + mixed_b > full_s + mixed_s
+
+
+# --- physics ---------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("gap_speed_mps", [0.02, 0.15])
+def test_fingers_open_at_the_configured_speed(cube, gap_speed_mps):
+    from sim.realism.draw import PhysicsDraw
+    from sim.realism.physics import finger_speed_mps
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        world.reset(70_000)
+        world.release(finger_speed_mps(PhysicsDraw(gap_speed_mps, "mdf")))
+        gaps = []
+        for _ in range(300):
+            world.step()
+            gaps.append(sum(world.client.getJointState(world.arm_id, j)[0] for j in world.finger_joints))
+    gaps = np.asarray(gaps)
+    t = np.arange(1, 301) * cube.physics.time_step_s
+    moving = (gaps > gaps[0] + 0.002) & (gaps < 2 * world.robot.finger_open_m - 0.002)
+    slope = np.polyfit(t[moving], gaps[moving], 1)[0]
+    assert abs(slope - gap_speed_mps) < 0.03 * gap_speed_mps
+
+
+def test_ideal_fingers_still_snap_open(cube):
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        world.reset(70_000)
+        world.release()
+        world.step()
+        q = [world.client.getJointState(world.arm_id, j)[0] for j in world.finger_joints]
+    np.testing.assert_allclose(q, world.robot.finger_open_m, atol=1e-3)
+
+
+def test_table_material_sets_the_contact_values(cube):
+    from sim.realism.draw import PhysicsDraw
+    from sim.realism.materials import MATERIALS
+    from sim.realism.physics import apply_table_material
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        for name, m in MATERIALS.items():
+            apply_table_material(world, PhysicsDraw(0.05, name))
+            info = world.client.getDynamicsInfo(world.table_id, -1)
+            assert info[1] == pytest.approx(cube.table.lateral_friction * m.friction_factor)
+            assert info[5] == pytest.approx(cube.table.restitution * m.restitution_factor)
+    from sim.realism.draw import draw_sensors
+
+    names = {draw_sensors(SensorsConfig(preset="realistic"), s, (0.45, 0.0), (1.4, 1.0)).physics.table_material
+             for s in range(70_100, 70_140)}
+    assert names == set(MATERIALS)

@@ -207,6 +207,8 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
     t0 = start_time if effects is None else start_time - effects.av_offset_s
     gain_db = rng_array.normal(0.0, mic_config.gain_mismatch_db_std, N_MICS)
     delay_offsets = rng_array.normal(0.0, mic_config.delay_mismatch_std_s, N_MICS)
+    if effects is not None:   # the drawn channel gains replace the normal-distributed ones (drawn all the same)
+        gain_db = effects.gain_db
     room = RoomReverb(config.room, mics, fs, config.speed_of_sound_mps, rng_room) if config.room.enabled else None
     mixer = _Mixer(n, fs, mics, delay_offsets, config, room)
 
@@ -254,14 +256,12 @@ def synthesize_drop_audio(contacts: ContactLog, config: AudioConfig, mic_config:
     acoustic = mixer.acoustic
     acoustic += background_pressure(mics, motors, config.noise, imp_cfg.table, n, fs, config.speed_of_sound_mps,
                                     rng_noise, delay_offsets)
-    if effects is None:
-        samples = acoustic * (fs_per_pa(config.sensitivity_dbfs_at_94db_spl) * 10.0 ** (gain_db / 20.0))[:, None]
-    else:
-        from sim.realism.audio import apply_channel_errors
+    if effects is not None:   # room noise, then each channel's phase error as a delay of everything it picks up
+        from sim.realism.audio import delay_channels
 
         acoustic += effects.noise_pressure(mics, n, fs, config.speed_of_sound_mps)
-        samples = apply_channel_errors(acoustic * fs_per_pa(config.sensitivity_dbfs_at_94db_spl), effects.gain_db,
-                                       effects.draw.audio.mic_phase_deg)
+        acoustic = delay_channels(acoustic, effects.delays_s, fs)
+    samples = acoustic * (fs_per_pa(config.sensitivity_dbfs_at_94db_spl) * 10.0 ** (gain_db / 20.0))[:, None]
     if config.noise.self_noise_enabled:
         samples += self_noise(N_MICS, n, config.noise.self_noise_dbfs, rng_noise)
     np.clip(samples, -1.0, 1.0, out=samples)

@@ -10,8 +10,10 @@ them instead). `AudioEffects` is what `sim.audio.synth.synthesize_drop_audio` ap
   coherent across the array as a diffuse field;
 - the gripper's opening click at the release, radiated from the pads;
 - part of the table's response radiated from fixed points spread over the top, besides the contact point;
-- per-channel gain and phase errors (`apply_channel_errors`: a frequency-independent phase shift via the analytic
-  signal), an extra pre-converter gain, an audio-video offset, and clipping at full scale (the synthesis clips).
+- per-channel gain and phase errors: the gain multiplies the channel; the phase error is the channel delay that
+  shifts the phase by the drawn angle at PHASE_REFERENCE_HZ (causal, as a capsule's response is; `delay_channels`
+  delays the whole channel's pressure, reflections and noise included), an extra pre-converter
+  gain, an audio-video offset, and clipping at full scale (the synthesis clips).
 """
 from __future__ import annotations
 
@@ -21,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft as sfft
-from scipy import signal as ssig
 
 from sim.audio.config import AudioConfig, MicArrayConfig
 from sim.audio.noise import diffuse_spectrum
@@ -30,6 +31,7 @@ from sim.realism.draw import SensorDraw
 P_REF_PA = 20e-6
 NOISE_COMPONENTS = ("ventilation", "fans", "babble", "machinery")
 _BAND_HZ = (20.0, 20000.0)
+PHASE_REFERENCE_HZ = 1000.0   # where a phase tolerance is specified (the delay that gives the angle there)
 _SYLLABLE_RATE_HZ = 4.0     # babble's envelope modulation (the syllable rate of running speech)
 _BABBLE_MODULATION = 0.5    # its depth
 
@@ -116,13 +118,18 @@ def gripper_click(fs: int, peak_pa_at_1m: float, rng: np.random.Generator) -> np
     return x * (peak_pa_at_1m / np.abs(x).max())
 
 
-def apply_channel_errors(samples: np.ndarray, gain_db: np.ndarray, phase_deg: np.ndarray) -> np.ndarray:
-    """(M, N) channels each scaled by its gain (dB) and shifted in phase by its angle (deg) at every frequency:
-    y = g (x cos(phi) - H{x} sin(phi)), H the Hilbert transform (the analytic signal's imaginary part)."""
-    analytic = ssig.hilbert(samples, axis=1)
-    phi = np.radians(np.asarray(phase_deg, dtype=float))[:, None]
-    g = 10.0 ** (np.asarray(gain_db, dtype=float) / 20.0)[:, None]
-    return g * (analytic.real * np.cos(phi) - analytic.imag * np.sin(phi))
+def phase_delays_s(phase_deg: np.ndarray) -> np.ndarray:
+    """(M,) channel delays (s) whose phase lag at PHASE_REFERENCE_HZ is `phase_deg` (deg)."""
+    return np.asarray(phase_deg, dtype=float) / (360.0 * PHASE_REFERENCE_HZ)
+
+
+def delay_channels(x: np.ndarray, delays_s: np.ndarray, fs: int) -> np.ndarray:
+    """(M, N) signals with channel m delayed by delays_s[m] (s): a fractional delay by FFT phase ramp. It is
+    circular, which is harmless for delays of a fraction of a sample on clips that start and end in noise."""
+    n = x.shape[1]
+    f = np.arange(n // 2 + 1) * fs / n
+    spec = sfft.rfft(x, axis=1) * np.exp(-2j * np.pi * f[None, :] * np.asarray(delays_s)[:, None])
+    return sfft.irfft(spec, n=n, axis=1)
 
 
 @dataclass(frozen=True)
@@ -140,6 +147,11 @@ class AudioEffects:
     av_offset_s: float
     click_position_m: np.ndarray
     table_top_z_m: float = 0.0
+
+    @property
+    def delays_s(self) -> np.ndarray:
+        """(M,) channel delays of the phase errors (s)."""
+        return phase_delays_s(self.draw.audio.mic_phase_deg)
 
     @property
     def gain_db(self) -> np.ndarray:
@@ -182,5 +194,5 @@ def realistic_configs(audio: AudioConfig, mics: MicArrayConfig, draw: SensorDraw
     return audio, mics
 
 
-__all__ = ["AudioEffects", "NOISE_COMPONENTS", "a_weighted_power", "a_weighting", "apply_channel_errors",
-           "component_psd", "gripper_click", "realistic_configs", "room_noise"]
+__all__ = ["AudioEffects", "NOISE_COMPONENTS", "PHASE_REFERENCE_HZ", "a_weighted_power", "a_weighting",
+           "component_psd", "delay_channels", "gripper_click", "phase_delays_s", "realistic_configs", "room_noise"]

@@ -22,6 +22,7 @@ from sim.bullet import pb
 from sim.realism.config import CameraRealismConfig
 from sim.realism.draw import CameraDraw
 
+FINGER_STEP_M = 0.002     # the background shows the opening fingers in steps of this (m per finger)
 SHADOW_DARKENING = 0.55   # the table's brightness inside the object's shadow (ambient light only)
 _AMBIENT, _DIFFUSE, _SPECULAR = 0.6, 0.35, 0.05
 
@@ -80,7 +81,12 @@ class LitRenderer:
         self._cache: dict = {}
 
     def _background(self, camera: PinholeCamera):
-        key = (camera.T_world_cam.tobytes(), np.round(self.world.arm.state_vector(), 5).tobytes())
+        # Keyed by the arm's joints and the fingers to FINGER_STEP_M: while the gripper opens (seconds at the 2F-85's
+        # slowest speed) a full shadowed render per subframe would cost ~80 ms each.
+        state = self.world.arm.state_vector()
+        n_arm = len(self.world.arm.arm_joints)
+        key = (camera.T_world_cam.tobytes(), np.round(state[:n_arm], 5).tobytes(),
+               np.floor(state[n_arm:] / FINGER_STEP_M).astype(np.int64).tobytes())
         if key not in self._cache:
             if len(self._cache) > 8:
                 self._cache.clear()

@@ -81,7 +81,9 @@ class SensorDraw:
 
 
 def _u(rng: np.random.Generator, pair) -> float:
-    return float(rng.uniform(pair[0], pair[1])) if pair[1] > pair[0] else float(pair[0])
+    """Uniform in [low, high]; one number drawn even for a fixed pair, so changing one range never shifts the
+    stream's later draws."""
+    return float(pair[0] + (pair[1] - pair[0]) * rng.random())
 
 
 def _origin_range(table_centre: float, table_size: float, room_size: float, margin: float) -> tuple[float, float]:
@@ -112,7 +114,7 @@ def draw_sensors(config: SensorsConfig, seed: int, table_centre_xy_m, table_size
     oy = _u(rng, _origin_range(table_centre_xy_m[1], table_size_m[1], size[1], a.table_wall_margin_m))
     k = a.table_mode_radiators
     half = np.asarray(table_size_m, dtype=float) / 2
-    radiators = np.asarray(table_centre_xy_m, dtype=float) + rng.uniform(-0.8, 0.8, (k, 2)) * half
+    radiators = np.asarray(table_centre_xy_m, dtype=float) + rng.uniform(-0.8, 0.8, (16, 2))[:k] * half
     audio = AudioDraw(
         noise_level_dba=_u(rng, a.noise_level_dba_range), noise_weights=tuple(float(w) for w in weights),
         fan_blade_pass_hz=_u(rng, a.fan_blade_pass_hz_range),
