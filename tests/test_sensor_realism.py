@@ -425,3 +425,17 @@ def test_table_material_sets_the_contact_values(cube):
     names = {draw_sensors(SensorsConfig(preset="realistic"), s, (0.45, 0.0), (1.4, 1.0)).physics.table_material
              for s in range(70_100, 70_140)}
     assert names == set(MATERIALS)
+
+
+def test_the_dataset_fingerprint_covers_the_realism_modules():
+    """Generated drops depend on sim/realism/ under `realistic`: a change there must change the dataset code's
+    fingerprint (datagen.generate.FINGERPRINT_TREES)."""
+    from datagen import generate
+
+    root = Path(generate.__file__).resolve().parents[1]
+    covered = set()
+    for sub, pattern in generate.FINGERPRINT_TREES:
+        covered |= {p.resolve() for p in (root / sub).glob(pattern)}
+    modules = list((root / "sim" / "realism").glob("*.py"))
+    assert len(modules) >= 6 and all(p.resolve() in covered for p in modules)
+    assert all(p.resolve() in covered for p in (root / "scenarios").glob("*.yaml"))
