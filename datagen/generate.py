@@ -289,7 +289,7 @@ def drop_arrays(record, wrist_track: np.ndarray, ceiling_track: np.ndarray, traj
         "true_position_m": np.asarray(record.position_m[idx], dtype=np.float32),
         "end_position_m": end.astype(np.float64),
         "end_xy_m": end[:2].astype(np.float64),
-        "end_wrist_px": np.asarray(record.release_camera.project(end[None])[0], dtype=np.float64),
+        "end_wrist_px": np.asarray(record.true_release_camera.project(end[None])[0], dtype=np.float64),
         "ends_outside_wrist_view": np.bool_(record.ends_outside_wrist_view),
         "n_impacts": np.int64(len(impacts)),
         "first_impact_t_s": np.float64(first.t_s if first else nan),

@@ -111,7 +111,7 @@ def plot_path(record, path: Path) -> Path:
     lx, ly = sc.table.size_m
     ax.add_patch(Rectangle((tx - lx / 2, ty - ly / 2), lx, ly, fc="#e8dcc8", ec="#8a7350", lw=1.5, label="table"))
     ax.add_patch(Circle((0, 0), 0.07, fc="#555", ec="k", label="robot base"))
-    view = record.release_camera.footprint_on_plane(0.0)
+    view = record.true_release_camera.footprint_on_plane(0.0)
     ax.add_patch(Polygon(view, closed=True, fill=False, ec="tab:blue", lw=1.5, ls="--",
                          label="wrist camera initial view"))
     mics = mic_positions_m(sc.microphones)
@@ -211,9 +211,25 @@ def drop_summary(record) -> dict:
             "tilt_deg": float(np.degrees(record.disturbance.tilt_rad)),
             "yaw_deg": float(np.degrees(record.disturbance.yaw_rad)),
         },
-        "T_world_wrist_camera": record.release_camera.T_world_cam.tolist(),
+        "T_world_wrist_camera": record.true_release_camera.T_world_cam.tolist(),
+        "sensors": _sensors_summary(record),
         "timings_s": record.timings_s,
     }
+
+
+def _sensors_summary(record) -> dict:
+    """The sensor preset and the main values `realistic` drew (`sim.realism.draw.SensorDraw`)."""
+    d = record.realism
+    if d is None:
+        return {"preset": "ideal"}
+    return {"preset": "realistic", "noise_level_dba": d.audio.noise_level_dba, "rt60_s": d.audio.rt60_s,
+            "room_size_m": list(d.audio.room_size_m), "mic_gain_db": d.audio.mic_gain_db.tolist(),
+            "mic_phase_deg": d.audio.mic_phase_deg.tolist(), "av_offset_s": d.camera.av_offset_s,
+            "jpeg_quality": d.camera.jpeg_quality, "exposure_s": d.camera.exposure_s,
+            "calibration_error_px": d.camera.calibration_error_px,
+            "T_world_wrist_camera_believed": record.release_camera.T_world_cam.tolist(),
+            "lost_frames": [int(k) for k in record.lost_frames], "table_material": d.physics.table_material,
+            "finger_opening_speed_mps": d.physics.finger_opening_speed_mps}
 
 
 def check_drop_folder(out_dir: Path) -> None:

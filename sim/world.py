@@ -39,6 +39,9 @@ from sim.scene import ObjectState, Scene
 from sim.sensors import Sensors
 
 
+PAD_CLEARANCE_M = 0.005   # opening fingers collide with the object again once it is this far from them (m)
+
+
 def drop_seeds(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
     """Independent generators for the release disturbances and for the audio of drop `seed`."""
     ss = np.random.SeedSequence([int(seed), 0x0D20])
@@ -173,11 +176,15 @@ class DropWorld:
         self._reset_drop_state()
 
     def _reset_drop_state(self) -> None:
-        """Forget the previous drop's contacts, clock and rest detection."""
+        """Forget the previous drop's contacts, clock and rest detection (and give the pads their collisions back
+        if a drop ended while its fingers were still opening)."""
+        if getattr(self, "_pads_passing", False):
+            self._set_pad_collisions(True)
         self._contacts = _ContactRecorder(self.scenario.physics.time_step_s)
         self.steps = 0
         self.time_s = 0.0
         self.released = False
+        self._pads_passing = False
         self._disturbance: ReleaseDisturbance | None = None
         self.release_q: np.ndarray | None = None
         self.release_camera: PinholeCamera | None = None
@@ -339,7 +346,11 @@ class DropWorld:
         By default (the `ideal` preset) the accidental drop is modelled as the fingers snapping open (their joints are
         set to open, the arm's are left where they are and keep their motor targets), as in the calibrated datasets;
         with `finger_speed_mps` (m/s per finger, `realistic`) their motors drive them open at that speed instead.
-        From here on nothing is teleported.
+        The release disturbances were calibrated against the paper's drop statistics with the snap model: they
+        already stand for what the pads do to the object as they let go. So while the fingers open at speed they do
+        not collide with the object (a tumbling object would otherwise rub along the slowly receding pads a second
+        time); collisions come back as soon as the object is `PAD_CLEARANCE_M` clear of every finger link (within
+        a few tens of ms, as it falls out from between the pads). From here on nothing is teleported.
         """
         if self.released:
             raise RuntimeError("the object was already released")
@@ -351,10 +362,35 @@ class DropWorld:
                 self.client.resetJointState(self.arm.body_id, j, float(self.robot.finger_open_m))
             self.arm.command_fingers(self.robot.finger_open_m)
         else:
+            self._set_pad_collisions(False)
+            self._pads_passing = True
             self.arm.command_fingers(self.robot.finger_open_m, max_velocity_m_s=finger_speed_mps)
         self.client.resetBaseVelocity(self.object_id, d.linear_velocity_mps.tolist(),
                                       d.angular_velocity_rad_s.tolist())
         self.released = True
+
+    def _finger_links(self) -> list[int]:
+        """The finger joints' child links and every link below them (PyBullet link index = joint index)."""
+        links = set(self.arm.finger_joints)
+        n = self.client.getNumJoints(self.arm.body_id)
+        changed = True
+        while changed:
+            changed = False
+            for j in range(n):
+                if j not in links and self.client.getJointInfo(self.arm.body_id, j)[16] in links:
+                    links.add(j)
+                    changed = True
+        return sorted(links)
+
+    def _pads_clear(self) -> bool:
+        """Whether the object lies at least PAD_CLEARANCE_M from every finger link."""
+        return all(not self.client.getClosestPoints(self.arm.body_id, self.object_id, PAD_CLEARANCE_M, link, -1)
+                   for link in self._pad_links)
+
+    def _set_pad_collisions(self, enabled: bool) -> None:
+        self._pad_links = self._finger_links()
+        for link in self._pad_links:
+            self.client.setCollisionFilterPair(self.arm.body_id, self.object_id, link, -1, int(enabled))
 
     # --- stepping -----------------------------------------------------------------------------------------------
     def object_state(self) -> ObjectState:
@@ -372,6 +408,9 @@ class DropWorld:
         before = (pb.getBasePositionAndOrientation(obj, physicsClientId=cid)[0],
                   *pb.getBaseVelocity(obj, physicsClientId=cid))
         pb.stepSimulation(physicsClientId=cid)
+        if self._pads_passing and self._pads_clear():
+            self._pads_passing = False
+            self._set_pad_collisions(True)
         self.steps += 1
         self.time_s = self.steps * ph.time_step_s  # counted, not summed: no drift over long runs
         after = self.scene.object_state()

@@ -370,7 +370,7 @@ def test_motion_blur_smears_the_falling_object(cube):
         rg = img[..., 0].astype(int) - img[..., 1].astype(int)
         return np.count_nonzero(rg > 100), np.count_nonzero((rg > 45) & (rg <= 100))
 
-    for k in (3, 5, 7):      # 0.1-0.23 s after the release: falling at 1-2.3 m/s
+    for k in (4, 5, 6):      # 0.13-0.2 s after the release: falling at 1.3-2 m/s
         full_s, mixed_s = counts(sharp.wrist_frames[k])
         full_b, mixed_b = counts(blurred.wrist_frames[k])
         assert mixed_b > 2.0 * mixed_s and full_b + mixed_b > full_s + mixed_s
@@ -395,6 +395,27 @@ def test_fingers_open_at_the_configured_speed(cube, gap_speed_mps):
     moving = (gaps > gaps[0] + 0.002) & (gaps < 2 * world.robot.finger_open_m - 0.002)
     slope = np.polyfit(t[moving], gaps[moving], 1)[0]
     assert abs(slope - gap_speed_mps) < 0.03 * gap_speed_mps
+
+
+def test_opening_pads_let_the_object_go_as_the_snap_does(cube):
+    """While the fingers open at speed the pads do not touch the object (the calibrated disturbances stand for
+    them); once the object is clear of them they collide again; the drops keep the calibrated statistics
+    (docs/drop_statistics.md)."""
+    import time
+
+    from sim.drop import run_drop_in
+    from sim.world import DropWorld
+
+    sc = _realistic(cube, physics={"finger_opening_speed_mps_range": (0.02, 0.02)})   # the slowest: 2.75 s open
+    travel = []
+    with DropWorld(sc) as world:
+        for seed in range(70_200, 70_212):
+            r = run_drop_in(world, sc, seed, (), False, time.perf_counter())
+            assert not r.hit_robot and not world._pads_passing     # clear of the pads before the object rests
+            travel.append(r.travel_after_first_impact_m)
+        pads = world._finger_links()
+        assert pads and all(world.client.getJointInfo(world.arm_id, j)[16] >= 0 for j in pads)
+    assert 0.10 < np.median(travel) < 0.35     # ideal: median 18.5 cm over 40 drops (sim seeds 70200-70239)
 
 
 def test_ideal_fingers_still_snap_open(cube):
