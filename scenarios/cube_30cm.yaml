@@ -32,3 +32,6 @@ ceiling_camera:
   width: 320
   height: 240
   fps: 30.0
+# Sensor realism (sim/realism/, docs/sensor_realism.md); cube_30cm_ideal.yaml keeps the paper's ideal sensors.
+sensors:
+  preset: realistic

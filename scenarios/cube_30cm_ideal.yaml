@@ -1,4 +1,5 @@
-# cube_30cm as the paper's datasets were simulated: the 'ideal' sensors (keep it for reproducing the paper).
+# cube_30cm with the 'ideal' sensors: the simulator the paper's datasets were made with (bit-identical drops);
+# keep it for reproducing the paper. The bundled cube_30cm.yaml uses the 'realistic' preset.
 # The paper's main dataset (S): a red 3 cm wooden cube released from 0.30 m above the table.
 # Every key not given here takes the default documented in sim/scenario.py and sim/audio/config.py.
 name: cube_30cm_ideal

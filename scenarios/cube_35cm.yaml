@@ -8,3 +8,6 @@ object:
 release:
   height_m: 0.35
   xy_m: [0.50, 0.0]
+# Sensor realism (sim/realism/, docs/sensor_realism.md); cube_35cm_ideal.yaml keeps the paper's ideal sensors.
+sensors:
+  preset: realistic

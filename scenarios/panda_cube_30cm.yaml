@@ -27,3 +27,6 @@ ceiling_camera:
   width: 320
   height: 240
   fps: 30.0
+# Sensor realism (sim/realism/, docs/sensor_realism.md); panda_cube_30cm_ideal.yaml keeps the paper's ideal sensors.
+sensors:
+  preset: realistic

@@ -38,3 +38,6 @@ ceiling_camera:
   fps: 30.0
 recovery:
   max_tilt_deg: 0.0         # straight down only: views and grasps may not lean
+# Sensor realism (sim/realism/, docs/sensor_realism.md); unreachable_ideal.yaml keeps the paper's ideal sensors.
+sensors:
+  preset: realistic

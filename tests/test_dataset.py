@@ -28,7 +28,7 @@ from tests.processes import interrupt_when, start_interruptible
 
 ROOT = Path(__file__).resolve().parent.parent
 COUNT = 6
-SCENARIO = "cube_30cm"
+SCENARIO = "cube_30cm_ideal"   # the paper's sensors (the bundled cube_30cm is realistic)
 
 
 def _quiet(msg):

@@ -7,7 +7,7 @@ from sim.scenario import load_scenario
 
 @pytest.mark.slow
 def test_cube_30cm_drop_statistics_over_200_seeded_drops():
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")   # the calibration was made with the ideal sensors
     s = summarize(drop_outcomes(sc, range(200), workers=2))
     assert s["ends_outside_wrist_view"] >= 0.5          # the paper kept only drops that left the view
     assert s["left_table"] < 0.03

@@ -136,7 +136,7 @@ def heldout_dataset(tmp_path_factory):
     from datagen.generate import generate
 
     out = tmp_path_factory.mktemp("heldout") / "heldout"
-    assert generate("cube_30cm", 4, 71000, out, workers=1, progress=False, log=lambda msg: None).accepted == 4
+    assert generate("cube_30cm_ideal", 4, 71000, out, workers=1, progress=False, log=lambda msg: None).accepted == 4
     return out
 
 

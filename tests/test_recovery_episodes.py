@@ -36,7 +36,7 @@ def _assert_parked(runner, result):
 
 def test_the_episode_drop_is_the_dataset_drop():
     """Same frames, audio and path as `simulate_drop` (the dataset generator's), even in a reused world."""
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     with DropWorld(sc) as world:
         run_episode_drop(world, CI[5])
         for _ in range(300):
@@ -49,7 +49,7 @@ def test_the_episode_drop_is_the_dataset_drop():
     assert np.array_equal(rec.ceiling_frames, ref.ceiling_frames)
 
 
-@pytest.mark.parametrize("name, reason", [("unreachable", "out_of_reach"), ("off_table", "off_table")])
+@pytest.mark.parametrize("name, reason", [("unreachable_ideal", "out_of_reach"), ("off_table_ideal", "off_table")])
 def test_every_trial_asks_for_help_with_the_right_reason(name, reason):
     sc = load_scenario(name)
     with TrialRunner(sc, load_predictor("search-only")) as runner:
@@ -65,7 +65,7 @@ def test_every_trial_asks_for_help_with_the_right_reason(name, reason):
             assert names[-4:] == ["ask_for_help", "move", "park", "done"]
             _assert_parked(runner, r)
             assert r.recovery.location_xy_m is not None and np.all(np.isfinite(r.recovery.location_xy_m))
-            if name == "off_table":
+            if name == "off_table_ideal":
                 # Ground truth agrees: the object is on the floor, or its centre within the edge margin.
                 edge = sc.table.size_m[1] / 2 - abs(r.true_end_xy_m[1] - sc.table.center_xy_m[1])
                 assert r.extra["final_object_position_m"][2] < -0.5 or edge < sc.recovery.table_edge_margin_m
@@ -78,7 +78,7 @@ def test_leaning_grasps_reach_the_unreachable_drops():
     max_tilt_deg): grasped, leaning away from the base, safely."""
     import dataclasses
 
-    sc = load_scenario("unreachable")
+    sc = load_scenario("unreachable_ideal")
     sc = dataclasses.replace(sc, recovery=dataclasses.replace(sc.recovery, max_tilt_deg=60.0))
     with TrialRunner(sc, load_predictor("search-only")) as runner:
         for seed in (CI[0], CI[2], CI[3]):      # CI[1] ends 0.721 m out, where a top-down grasp still reaches
@@ -92,7 +92,7 @@ def test_leaning_grasps_reach_the_unreachable_drops():
 
 
 def test_the_same_seed_gives_the_same_episode():
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     with TrialRunner(sc, load_predictor("search-only")) as runner:
         a = runner.run(CI[1])
         runner.run(CI[3])
@@ -108,7 +108,7 @@ def test_the_same_seed_gives_the_same_episode():
 
 
 def _success_regression(predictor_name: str, seeds: range) -> list:
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     results = []
     with TrialRunner(sc, load_predictor(predictor_name)) as runner:
         rest = runner.rest_height_m
@@ -167,7 +167,7 @@ def test_a_lost_object_is_predicted_by_the_model(model):
     """The model path through `perception.predictor`: B1 needs no checkpoint; the multimodal model is skipped while
     its checkpoint is not shipped."""
     predictor = load_predictor(model) if model == "b1" else _model_or_skip()
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     with TrialRunner(sc, predictor) as runner:
         r = runner.run(CI[0])                               # leaves the wrist view
     assert r.lost

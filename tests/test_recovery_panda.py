@@ -25,7 +25,7 @@ def test_panda_reachability_uses_its_own_kinematics():
 
 
 def test_panda_recovers_dropped_cubes_end_to_end():
-    sc = load_scenario("panda_cube_30cm")
+    sc = load_scenario("panda_cube_30cm_ideal")
     with TrialRunner(sc, load_predictor("search-only")) as runner:
         assert runner.world.robot.name == "panda"
         stays, leaves = block("ci").seeds(3)[0], block("ci").seeds(3)[2]
@@ -47,7 +47,7 @@ def test_a_move_starts_from_a_joint_resting_a_hair_beyond_its_limit():
     from sim.pybullet_arm import PyBulletDriver
     from sim.world import DropWorld
 
-    sc = load_scenario("panda_cube_30cm")
+    sc = load_scenario("panda_cube_30cm_ideal")
     with DropWorld(sc) as world:
         robot = world.robot
         q = np.array(robot.home_q, dtype=float)

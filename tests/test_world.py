@@ -15,7 +15,7 @@ from sim.world import DropWorld
 
 @pytest.fixture(scope="module")
 def cube():
-    return load_scenario("cube_30cm")
+    return load_scenario("cube_30cm_ideal")
 
 
 def _still_release(sc):
@@ -25,7 +25,7 @@ def _still_release(sc):
     return sc.replace(release=rel)
 
 
-@pytest.mark.parametrize("name", ["cube_30cm", "cube_35cm", "prism_30cm"])
+@pytest.mark.parametrize("name", ["cube_30cm_ideal", "cube_35cm_ideal", "prism_30cm_ideal"])
 def test_release_pose_holds_the_object_at_the_scenario_height_with_the_camera_looking_down(name):
     sc = load_scenario(name)
     with DropWorld(_still_release(sc)) as world:
@@ -43,7 +43,7 @@ def test_release_pose_holds_the_object_at_the_scenario_height_with_the_camera_lo
         assert np.linalg.norm(grasp - st.position_m) < 1e-3
 
 
-@pytest.mark.parametrize("name", ["cube_30cm", "cube_35cm"])
+@pytest.mark.parametrize("name", ["cube_30cm_ideal", "cube_35cm_ideal"])
 def test_first_impact_impulse_matches_m_1_plus_e_v(name):
     cube = load_scenario(name)
     sc = _still_release(cube)
@@ -196,7 +196,7 @@ def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
     import sys
 
     script = ("import hashlib; from sim.drop import simulate_drop; from sim.scenario import load_scenario; "
-              "r = simulate_drop(load_scenario('cube_30cm'), 3, cameras=()); "
+              "r = simulate_drop(load_scenario('cube_30cm_ideal'), 3, cameras=()); "
               "print('HASH', hashlib.sha256(r.audio.samples.tobytes() + r.position_m.tobytes()).hexdigest())")
     hashes = []
     for threads in ("1", "2"):
@@ -211,7 +211,7 @@ def test_a_drop_does_not_depend_on_the_number_of_blas_threads(tmp_path):
 def test_an_object_dropped_at_the_table_edge_falls_to_the_floor_and_is_flagged():
     from sim.scenario import scenario_from_dict
 
-    d = load_scenario("cube_30cm").to_dict()
+    d = load_scenario("cube_30cm_ideal").to_dict()
     # Move the table so that its +y edge runs 1 mm beside the drop point.
     d["table"]["center_xy_m"] = [0.45, -0.499]
     d["audio"]["impact"]["table"]["centre_xy_m"] = [0.45, -0.499]
@@ -219,14 +219,14 @@ def test_an_object_dropped_at_the_table_edge_falls_to_the_floor_and_is_flagged()
     assert rec.left_table
     assert rec.end_position_m[2] == pytest.approx(-0.75 + 0.015, abs=3e-3)   # resting on the floor
     assert "floor" in {i.surface for i in rec.contacts.impacts()}
-    kept = simulate_drop(load_scenario("cube_30cm"), seed=0, cameras=(), audio=False)
+    kept = simulate_drop(load_scenario("cube_30cm_ideal"), seed=0, cameras=(), audio=False)
     assert not kept.left_table
 
 
 def test_release_needs_a_successful_prepare_release():
     from sim.errors import ReleasePoseError
 
-    far = load_scenario("cube_30cm")
+    far = load_scenario("cube_30cm_ideal")
     far = far.replace(release=dataclasses.replace(far.release, xy_m=(1.1, 0.0)))   # on the table, out of reach
     with DropWorld(far) as world:
         with pytest.raises(RuntimeError, match="prepare_release"):
