@@ -35,11 +35,24 @@ def reference():
 
 @pytest.fixture(scope="module")
 def cube():
-    return load_scenario("cube_30cm_ideal") if Path("scenarios/cube_30cm_ideal.yaml").is_file() \
-        else load_scenario("cube_30cm")
+    return load_scenario("cube_30cm_ideal")
 
 
 # --- ideal: bit-identical to the code before sim.realism ---------------------------------------------------------
+def test_the_bundled_scenarios_are_realistic_and_their_ideal_copies_ideal():
+    from sim.scenario import scenarios_dir
+
+    for path in sorted(scenarios_dir().glob("*.yaml")):
+        sc = load_scenario(path)
+        if path.stem.endswith("_ideal"):
+            assert sc.sensors.preset == "ideal"
+            twin = load_scenario(path.stem[:-len("_ideal")])
+            assert twin.sensors.preset == "realistic"
+            assert dataclasses.replace(twin, name=sc.name, description=sc.description, sensors=sc.sensors) == sc
+        else:
+            assert sc.sensors.preset == "realistic" and (path.parent / f"{path.stem}_ideal.yaml").is_file()
+
+
 def test_ideal_reproduces_the_reference_drops(reference, cube):
     """Physics and frames are integer- or Bullet-exact (no BLAS or FFT on their path): compared by hash. The audio goes
     through float32 FFT convolutions (scipy.signal.fftconvolve, pocketfft), whose rounding may change with the FFT
