@@ -284,6 +284,36 @@ def test_the_gripper_click_sounds_at_the_release(cube):
     assert 0.5 * expected < np.abs(diff).max() / gains < 3.0 * expected
 
 
+def test_table_modes_radiate_from_the_drawn_points(cube):
+    """With all of the table's response sent from the radiator points, the first impact reaches each microphone
+    when sound from the nearest radiator would; with none, when sound from the contact point would."""
+    from sim.drop import simulate_drop
+
+    audio = {**QUIET, "click_level_db_spl_at_1m_range": (-40.0, -40.0)}
+
+    def onsets(share):
+        r = simulate_drop(_realistic(cube, audio={**audio, "table_mode_radiator_share_range": (share, share)}),
+                          70_017, cameras=())
+        first = r.first_impact
+        assert first.surface == "table"
+        clip, fs = r.audio, r.audio.sample_rate
+        k1 = int((first.t_s + r.realism.camera.av_offset_s - clip.start_time_s) * fs)
+        x = np.abs(clip.samples[:, k1 - 10: k1 + int(0.01 * fs)].astype(float))
+        got = np.array([np.argmax(ch > 0.05 * ch.max()) for ch in x]) + k1 - 10
+        t0 = first.t_s + r.realism.camera.av_offset_s - clip.start_time_s
+        return r, got / fs - t0
+
+    r0, direct = onsets(0.0)
+    r1, spread = onsets(1.0)
+    mics = r0.audio.mic_positions_m
+    from_contact = np.linalg.norm(mics - r0.first_impact.position_m, axis=1) / 343.0
+    radiators = np.column_stack([r1.realism.audio.radiator_xy_m, np.zeros(len(r1.realism.audio.radiator_xy_m))])
+    from_radiators = np.linalg.norm(mics[:, None] - radiators[None], axis=2).min(axis=1) / 343.0
+    assert np.abs(from_radiators - from_contact).min() > 5e-4      # the two hypotheses are told apart
+    np.testing.assert_allclose(direct, from_contact, atol=1.5e-4)
+    np.testing.assert_allclose(spread, from_radiators, atol=1.5e-4)
+
+
 def test_the_room_is_drawn_within_its_ranges_and_holds_the_table(cube):
     from sim.realism.audio import realistic_configs
     from sim.realism.draw import draw_sensors
