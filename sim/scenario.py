@@ -21,6 +21,7 @@ from rig.mic_array import MicArrayConfig
 from robots.description import available_descriptions
 from sim.audio.config import AudioConfig
 from sim.errors import ScenarioError
+from sim.realism.config import SensorsConfig
 
 
 @dataclass(frozen=True)
@@ -207,8 +208,9 @@ class RecoveryConfig:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones and audio, and
-    the arm driver that runs it."""
+    """One drop scenario: object, release, table, physics, cameras, calibration boards, microphones, audio, the
+    sensor-realism preset (`sensors`, `sim.realism.config`: `ideal` unless the file says otherwise), and the arm
+    driver and real devices that run it (`driver`, `devices`)."""
 
     name: str = "unnamed"
     description: str = ""
@@ -223,14 +225,12 @@ class Scenario:
     microphones: MicArrayConfig = MicArrayConfig()
     audio: AudioConfig = AudioConfig()
     recovery: RecoveryConfig = RecoveryConfig()
+    sensors: SensorsConfig = SensorsConfig()
     driver: DriverConfig = DriverConfig()  # which arm driver runs the rig (devices.driver_config); not a drop's shape
     devices: RigDevicesConfig = RigDevicesConfig()  # a real rig's cameras and microphones (devices.rig_config)
 
     def validate(self) -> None:
-        try:
-            self.devices.check_for_driver(self.driver.type)
-        except ConfigError as exc:
-            raise ScenarioError(str(exc)) from None
+        self.devices.check_for_driver(self.driver.type)
         if self.robot not in available_descriptions() and not Path(self.robot).is_file():
             raise ScenarioError(f"robot: {self.robot!r} is not a robot description; choose one of "
                                 f"{', '.join(available_descriptions())} or give a path to a robots/*.yaml file")
