@@ -83,18 +83,32 @@ class FrameClip:
         """The same frames with times counted from `t0_s` (e.g. the release)."""
         return FrameClip(self.times_s - float(t0_s), self.images)
 
+    MAX_TRAILING_GAP = 5
+    """`window` refuses a recording whose last frame comes more than this many frame periods before the window's
+    end (it stopped early); fewer missing frames are lost frames, as a real stream loses them."""
+
     def window(self, start_s: float, n_frames: int) -> "FrameClip":
-        """The `n_frames` frames from the first at or after `start_s` (half a frame interval of slack).
+        """The frames of the `n_frames` frame periods from `start_s` (half a period of slack at each end): times in
+        [start - dt/2, start + (n_frames - 1/2) dt), dt the mean frame period. Frames the stream lost stay
+        missing (the times say where); at most `n_frames` frames.
 
         Raises:
-            CameraError: fewer than `n_frames` frames from there (the recording stopped too early).
+            CameraError: no frame in the window, fewer than half of them, or the recording stopped more than
+                `MAX_TRAILING_GAP` periods before the window's end.
         """
-        dt = float(np.median(np.diff(self.times_s))) if len(self) > 1 else 0.0
-        first = int(np.searchsorted(self.times_s, start_s - 0.5 * dt))
-        if first + n_frames > len(self):
-            raise CameraError(f"the recording holds {len(self) - first} frames from t = {start_s:.3f} s, "
-                              f"{n_frames} are needed")
-        return FrameClip(self.times_s[first:first + n_frames], self.images[first:first + n_frames])
+        dt = 0.0
+        if len(self) > 1:     # the mean period, lost frames' gaps left out (a median rounds to the stamps' grid)
+            gaps = np.diff(self.times_s)
+            dt = float(np.mean(gaps[gaps < 1.5 * np.median(gaps)]))
+        lo, hi = start_s - 0.5 * dt, start_s + (n_frames - 0.5) * dt
+        first, stop = int(np.searchsorted(self.times_s, lo)), int(np.searchsorted(self.times_s, hi))
+        stop = min(stop, first + n_frames)
+        got = stop - first
+        if got == 0 or 2 * got < n_frames or \
+                self.times_s[stop - 1] < start_s + (n_frames - 1 - self.MAX_TRAILING_GAP) * dt:
+            raise CameraError(f"the recording holds {got} frames from t = {start_s:.3f} s, {n_frames} are needed "
+                              f"(a few lost on the way are accepted)")
+        return FrameClip(self.times_s[first:stop], self.images[first:stop])
 
 
 class Camera(abc.ABC):

@@ -18,7 +18,7 @@ def recorded(tmp_path_factory):
     from demo.record import main
 
     out = tmp_path_factory.mktemp("rec") / "recorded"
-    assert main(["cube_30cm", "--drops", str(COUNT), "--out", str(out), "--seed", str(TINY_SEED), "--quiet"]) == 0
+    assert main(["cube_30cm_ideal", "--drops", str(COUNT), "--out", str(out), "--seed", str(TINY_SEED), "--quiet"]) == 0
     return out
 
 
@@ -68,12 +68,12 @@ def test_a_second_run_resumes_and_the_folder_is_checked(recorded, tmp_path):
     from demo.record import main
 
     before = {p.name: p.stat().st_mtime_ns for p in (recorded / "drops").iterdir()}
-    assert main(["cube_30cm", "--drops", str(COUNT), "--out", str(recorded), "--seed", str(TINY_SEED),
+    assert main(["cube_30cm_ideal", "--drops", str(COUNT), "--out", str(recorded), "--seed", str(TINY_SEED),
                  "--quiet"]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in (recorded / "drops").iterdir()} == before   # nothing redone
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "notes.txt").write_text("x")
-    r = subprocess.run([sys.executable, "-m", "demo.record", "cube_30cm", "--drops", "1", "--out",
+    r = subprocess.run([sys.executable, "-m", "demo.record", "cube_30cm_ideal", "--drops", "1", "--out",
                         str(tmp_path / "junk")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: ")
 
@@ -96,7 +96,7 @@ def test_a_rig_without_ground_truth_calibrates_from_its_own_frames():
     from sim.scenario import load_scenario
     from sim.world import drop_seeds
 
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     rig = build_sim_rig(sc)
     try:
         rig.world.prepare_release(drop_seeds(0)[0])
@@ -119,7 +119,7 @@ def test_ctrl_c_keeps_the_finished_drops_and_the_same_command_resumes(tmp_path):
     from tests.processes import interrupt_when, start_interruptible
 
     out = tmp_path / "rec"
-    cmd = [sys.executable, "-m", "demo.record", "cube_30cm", "--drops", "20", "--out", out, "--seed",
+    cmd = [sys.executable, "-m", "demo.record", "cube_30cm_ideal", "--drops", "20", "--out", out, "--seed",
            str(TINY_SEED), "--quiet"]
     proc = start_interruptible(cmd, Path(__file__).resolve().parents[1])
     _, stderr = interrupt_when(proc, lambda: (out / "drops").is_dir() and len(list_drop_seeds(out)) >= 1)
@@ -141,12 +141,12 @@ def test_recording_without_ground_truth_takes_the_end_from_the_ceiling_camera(tm
     from sim.scenario import load_scenario
     from sim.world import drop_seeds
 
-    sc = load_scenario("cube_30cm")
+    sc = load_scenario("cube_30cm_ideal")
     rig = build_sim_rig(sc)
     try:
         rig.ground_truth = None
         rig.world.prepare_release(drop_seeds(0)[0])          # the arm at the release pose for the stills
-        Recorder(sc, rig, tmp_path / "real", TINY_SEED, 2, "cube_30cm", log=lambda m: None).run(progress=False)
+        Recorder(sc, rig, tmp_path / "real", TINY_SEED, 2, "cube_30cm_ideal", log=lambda m: None).run(progress=False)
     finally:
         rig.close()
     rec, gen = open_dataset(tmp_path / "real"), open_dataset(tiny_dataset)

@@ -188,3 +188,18 @@ def test_the_sim_wrist_camera_pose_is_forward_kinematics_times_the_mount():
         np.testing.assert_array_equal(rig.ceiling_camera.pose(), w.ceiling_camera.T_world_cam)
     finally:
         rig.close()
+
+
+def test_a_capture_window_keeps_a_stream_that_lost_frames_and_refuses_one_that_stopped():
+    """Frame stamps on a 1 ms grid (30 fps), as the simulated and real streams give them: the window takes the
+    frames of its periods, lost ones stay missing; a stream that stopped early is refused."""
+    t = np.round(np.arange(-6, 90) / 30.0, 3)
+    images = np.zeros((len(t), 2, 2, 3), np.uint8)
+    full = FrameClip(t, images).window(0.0, 90)
+    assert len(full) == 90 and full.times_s[0] == 0.0 and full.times_s[-1] == t[-1]
+    keep = np.ones(len(t), bool)
+    keep[[20, 50, len(t) - 1]] = False            # two lost inside, the last one lost too
+    lossy = FrameClip(t[keep], images[keep]).window(0.0, 90)
+    assert len(lossy) == 87 and lossy.times_s[0] == 0.0
+    with pytest.raises(CameraError, match="holds 80 frames from t = 0.000 s, 90 are needed"):
+        FrameClip(t[:6 + 80], images[:6 + 80]).window(0.0, 90)      # stopped 10 periods early
