@@ -12,7 +12,11 @@ driver, and the recovery's kinematics and motion. `run(seed)`:
    object is really held, the arm-table contact steps.
 
 The trial's outcome is "grasped" when the recovery reports a grasp and the simulator agrees, "missed" when the
-recovery reports a grasp that the simulator does not confirm (a silent miss), else "asked_for_help".
+recovery reports a grasp that the simulator does not confirm (a silent miss), else "asked_for_help". The two sides
+are independent: the recovery's claim rests on the gripper's "object detected" (finger position, speed and motor
+force, `devices.gripper`), the truth on the simulator's contacts and the object's height (`sim.episode_truth`). At
+the end of every trial the gripper's own reading and the truth are kept side by side in
+`TrialResult.extra["gripper_holding"]` / `["truth_held"]` (a disagreement there is reported by the tests and benches).
 """
 from __future__ import annotations
 
@@ -155,6 +159,7 @@ class TrialRunner:
             log = EventLog(jsonl=self.events_jsonl, echo=self.echo, trial=int(seed))
             mover = Mover(driver)
             outcome = recover(driver, self.predictor, obs, sc.table, sc.recovery, self.kinematics, mover, log)
+            gripper = driver.gripper_state()
             truth = object_held(world, self.rest_height_m, 0.5 * sc.recovery.lift_height_m)
         finally:
             driver.disconnect()
@@ -178,7 +183,8 @@ class TrialRunner:
             lost=obs.lost, recovery=outcome, true_path_xy_m=record.position_m[:, :2].copy(),
             predicted_path_xy_m=pred_path, release_xy_m=release_xy,
             time_to_grasp_s=(outcome.end_s - outcome.start_s) if result == GRASPED else None,
-            extra={"message": outcome.message, "final_object_position_m": object_position_m(world).tolist()})
+            extra={"message": outcome.message, "final_object_position_m": object_position_m(world).tolist(),
+                   "gripper_holding": bool(gripper.holding), "truth_held": bool(truth.held)})
 
     def close(self) -> None:
         self.world.close()

@@ -13,8 +13,9 @@ Units: SI (s, rad, rad/s, rad/s^2, m, N). Joint vectors are (7,) in `robot.arm_j
 from __future__ import annotations
 
 import abc
+import enum
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -23,6 +24,7 @@ from robots.description import RobotDescription
 
 if TYPE_CHECKING:  # imported lazily: the envelope needs Pinocchio, the camera type lives in sim
     from devices.envelope import SafetyEnvelope
+    from devices.monitor import MonitorConfig
     from rig.cameras import PinholeCamera
 
 
@@ -42,15 +44,21 @@ class JointState:
         time_s: driver clock (s); simulated time for the PyBullet driver.
         positions_rad: (7,) joint angles (rad); continuous joints are not wrapped.
         velocities_rad_s: (7,) joint velocities (rad/s).
+        torques_nm: (7,) measured joint torques (N·m, about each joint's axis, the torque the actuator applies to
+            the child link: what the Gen3's joint torque sensors report), or None for a driver that cannot measure
+            them (the execution monitor then cannot estimate external torques, see `devices.monitor`).
     """
 
     time_s: float
     positions_rad: np.ndarray
     velocities_rad_s: np.ndarray
+    torques_nm: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "positions_rad", _frozen_array(self.positions_rad, (7,), "positions_rad"))
         object.__setattr__(self, "velocities_rad_s", _frozen_array(self.velocities_rad_s, (7,), "velocities_rad_s"))
+        if self.torques_nm is not None:
+            object.__setattr__(self, "torques_nm", _frozen_array(self.torques_nm, (7,), "torques_nm"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +109,10 @@ class JointTrajectory:
         envelope.check_trajectory(self)
         self._passed.append(envelope)
 
+    def passed(self, envelope: "SafetyEnvelope") -> bool:
+        """Whether this very envelope's `check_trajectory` has passed this trajectory."""
+        return any(e is envelope for e in self._passed)
+
     @property
     def duration_s(self) -> float:
         """Time of the last sample (s)."""
@@ -110,21 +122,56 @@ class JointTrajectory:
         return len(self.times_s)
 
 
+class StopReason(str, enum.Enum):
+    """Why an execution ended (`ExecutionResult.stop_reason`); the values are the names used in events and logs.
+
+    COMPLETED: the whole trajectory ran. The others stopped it early, the arm holding its measured position:
+    DEVIATION: a measured state left the commanded sample by more than the monitor's threshold (blocked, or a
+    fault); EXTERNAL_TORQUE: the estimated external joint torque passed its threshold (an unexpected contact);
+    JOINT_LIMIT / TABLE / WORKSPACE / BASE: a measured state left the envelope's joint limits, table clearance,
+    workspace box or base column (`devices.monitor`); FAULT: the driver or the arm stopped it itself (a driver's own
+    check, a hardware fault or an emergency stop).
+    """
+
+    COMPLETED = "completed"
+    DEVIATION = "deviation"
+    EXTERNAL_TORQUE = "external_torque"
+    JOINT_LIMIT = "joint_limit"
+    TABLE = "table"
+    WORKSPACE = "workspace"
+    BASE = "base"
+    FAULT = "fault"
+
+
+StateCallback = Callable[[JointState, float], "StopReason | None"]
+"""`on_state(state, t_s)`: called by a driver's `_execute` with every measured state and the trajectory time `t_s`
+(s from the trajectory's start) of the sample commanded when it was measured; a `StopReason` means stop now."""
+
+
 @dataclass(frozen=True)
 class ExecutionResult:
     """What happened when a trajectory was executed.
 
     Attributes:
-        completed: True when the whole trajectory ran (False: stopped early, e.g. a contact or a fault).
+        completed: True when the whole trajectory ran (False: stopped early, see `stop_reason`).
         final_state: joint state at the end.
         max_tracking_error_rad: largest |commanded - measured| joint angle over the run (rad).
         duration_s: time the execution took on the driver clock (s).
+        stop_reason: why it ended (`StopReason.COMPLETED` when it ran to the end).
+        stop_message: a readable explanation of an early stop ("" when completed).
+        peak_external_torque_nm: (7,) largest |estimated external torque| per joint over the run (N·m), or None
+            when the driver measured no torques.
+        states_checked: measured states the execution monitor checked.
     """
 
     completed: bool
     final_state: JointState
     max_tracking_error_rad: float
     duration_s: float
+    stop_reason: StopReason = StopReason.COMPLETED
+    stop_message: str = ""
+    peak_external_torque_nm: np.ndarray | None = None
+    states_checked: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,37 +189,73 @@ class WristFrame:
     camera: "PinholeCamera"
 
 
+class ObjectDetection(enum.IntEnum):
+    """The 2F-85's object-detection status (Robotiq's gOBJ register, same numbers), from the fingers' motion.
+
+    MOVING (0): the fingers are moving towards the requested position. STOPPED_OPENING (1): stopped by a contact
+    while opening, short of the requested position. STOPPED_CLOSING (2): stopped by a contact while closing, short of
+    the requested position, at the commanded force: an object is gripped. AT_REQUESTED (3): the fingers are at the
+    requested position (closing on nothing ends here). `devices.gripper.detect_object` derives it for drivers whose
+    gripper does not report it.
+    """
+
+    MOVING = 0
+    STOPPED_OPENING = 1
+    STOPPED_CLOSING = 2
+    AT_REQUESTED = 3
+
+
 @dataclass(frozen=True)
 class GripperState:
     """Gripper state.
 
     Attributes:
-        width_m: gap between the pads (m).
-        holding: the fingers stalled before closing with an object between the pads (the real gripper's
-            "object detected").
+        width_m: gap between the pads (m), from the measured finger position.
+        holding: an object is gripped: `object_status` is STOPPED_CLOSING (the real gripper's "object detected"
+            while closing). Derived from the fields below when they are given.
+        requested_width_m: pad gap of the last commanded position (m); NaN when unknown.
+        force_n: grip force the finger motors apply (N per finger, > 0 squeezing), measured or estimated from the
+            motors (the 2F-85: its motor current); NaN when unknown.
+        object_status: the object-detection status; None when the driver did not give one.
     """
 
     width_m: float
     holding: bool
+    requested_width_m: float = float("nan")
+    force_n: float = float("nan")
+    object_status: ObjectDetection | None = None
+
+    @property
+    def object_detected(self) -> bool:
+        """The fingers stopped on a contact, closing or opening (gOBJ 1 or 2)."""
+        return self.object_status in (ObjectDetection.STOPPED_OPENING, ObjectDetection.STOPPED_CLOSING)
 
 
 class ArmDriver(abc.ABC):
     """One arm, its gripper and its wrist camera.
 
     Use as a context manager (`with driver: ...` connects and disconnects). Subclasses implement the abstract methods
-    and `_execute`; `execute` checks the whole trajectory against `envelope` first and sends nothing if it fails.
+    and `_execute`; `execute` checks the whole trajectory against `envelope` first and sends nothing if it fails, and
+    then checks every measured state during the motion with one `devices.monitor.ExecutionMonitor` (the same code for
+    every driver), which the driver's `_execute` consults through its `on_state` callback.
 
     Attributes:
         robot: the robot description (limits, frames, camera).
         envelope: the safety envelope every command goes through.
+        monitor_config: the execution monitor's thresholds (`devices.monitor.MonitorConfig`).
     """
 
     robot: RobotDescription
     envelope: "SafetyEnvelope"
 
-    def __init__(self, robot: RobotDescription, envelope: "SafetyEnvelope"):
+    def __init__(self, robot: RobotDescription, envelope: "SafetyEnvelope", monitor: "MonitorConfig | None" = None):
+        from devices.monitor import MonitorConfig
+
         self.robot = robot
         self.envelope = envelope
+        self.monitor_config = monitor if monitor is not None else MonitorConfig()
+        if not isinstance(self.monitor_config, MonitorConfig):
+            raise DriverError(f"monitor: expected a MonitorConfig, got {type(monitor).__name__}")
 
     # --- lifecycle ---------------------------------------------------------------------------------------------
     @abc.abstractmethod
@@ -196,22 +279,34 @@ class ArmDriver(abc.ABC):
         """The measured joint state now."""
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
-        """Check `trajectory` against the envelope, then run it to the end (blocking).
+        """Check `trajectory` against the envelope, then run it (blocking), every measured state monitored.
+
+        The monitor (`devices.monitor.ExecutionMonitor`) stops the motion on a deviation from the commanded sample,
+        an external-torque estimate over its threshold, or a measured state outside the envelope's joint limits,
+        table clearance, workspace or base column; the result's `stop_reason` says which.
 
         Raises:
             EnvelopeViolation: some sample violates the envelope (`envelope.check_trajectory`, run here unless the
                 same envelope passed this trajectory before, see `JointTrajectory.check`; nothing was sent).
             DriverError: not a JointTrajectory, or the driver refused it (e.g. it does not start at the measured
-                joint state) or failed.
+                joint state) or failed, or it reported no measured state to the monitor.
         """
+        from devices.monitor import ExecutionMonitor
+
         if not isinstance(trajectory, JointTrajectory):
             raise DriverError(f"execute: expected a JointTrajectory, got {type(trajectory).__name__}")
         trajectory.check(self.envelope)
-        return self._execute(trajectory)
+        monitor = ExecutionMonitor(self.envelope, trajectory, self.monitor_config)
+        return monitor.finish(self._execute(trajectory, monitor.observe))
 
     @abc.abstractmethod
-    def _execute(self, trajectory: JointTrajectory) -> ExecutionResult:
-        """Run an envelope-checked trajectory (blocking)."""
+    def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:
+        """Run an envelope-checked trajectory (blocking).
+
+        Call `on_state(state, t_s)` with every measured state (at the control rate where the arm streams it) and the
+        trajectory time of the sample commanded then; when it returns a `StopReason`, stop the arm at once (hold the
+        measured position) and return `completed=False`. `execute` fills in the stop reason and the monitor's figures.
+        """
 
     @abc.abstractmethod
     def wait(self, duration_s: float) -> None:
@@ -228,7 +323,7 @@ class ArmDriver(abc.ABC):
 
     @abc.abstractmethod
     def gripper_state(self) -> GripperState:
-        """Pad gap and whether an object is held."""
+        """Pad gap, requested gap, grip force, object-detection status and whether an object is held."""
 
     # --- camera ------------------------------------------------------------------------------------------------
     @abc.abstractmethod
@@ -236,4 +331,5 @@ class ArmDriver(abc.ABC):
         """A wrist-camera image taken now, with the camera pose at capture."""
 
 
-__all__ = ["JointState", "JointTrajectory", "ExecutionResult", "WristFrame", "GripperState", "ArmDriver"]
+__all__ = ["JointState", "JointTrajectory", "StopReason", "StateCallback", "ExecutionResult", "WristFrame",
+           "ObjectDetection", "GripperState", "ArmDriver"]

@@ -13,18 +13,27 @@ A command (one joint target, or a whole sampled trajectory) passes only when eve
 - keeps those points inside the workspace box (`"workspace"`),
 - keeps the forearm, wrist and fingertip points out of the robot's own base column, when the robot file gives one
   (`base_column`: a vertical cylinder about the base axis): below its top, link frames at least `link_clearance_m`
-  and fingertips at least `base_clearance_m` outside its radius (`"base"`).
+  and fingertips at least `base_clearance_m` outside its radius (`"base"`),
+- keeps the arm off itself (`"self_collision"`): Pinocchio's collision model of the URDF's collision geometry
+  (`pin.buildGeomFromUrdf(..., COLLISION)`, checked by the coal/hpp-fcl library the pin wheel ships) at every
+  sample, the fingers open (their widest), every pair of geometries on different links tested with a security
+  margin of `self_collision_margin_m`, except the pairs on adjacent links (a joint's parent and child links, whose
+  shapes meet at the joint by construction; links joined by fixed joints count as one). With those pairs excluded no
+  pair touches at the robot file's home pose, which the constructor checks.
 
 A failed check raises `EnvelopeViolation(kind=...)`, whose message names the sample, joint or point, the bad value and
-the valid range; nothing is sent to the arm (`ArmDriver.execute` checks before it calls the driver).
+the valid range (a self-collision: the two links, the sample and its time, also as the exception's `links`, `sample`
+and `time_s`); nothing is sent to the arm (`ArmDriver.execute` checks before it calls the driver).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from devices.errors import EnvelopeViolation
+from devices.pin_config import PinConfiguration
 from robots.description import RobotDescription
 from robots.kinematics import arm_kinematics
 
@@ -43,6 +52,9 @@ class EnvelopeConfig:
         acceleration_tolerance: relative tolerance on the acceleration limits.
         position_tolerance_rad: absolute tolerance on the position limits (rad), for rounding only: the robot
             file's limits already include the safety margin.
+        self_collision_margin_m: least distance between two non-adjacent links' collision shapes (m).
+        check_self_collision: run the self-collision check (off only for building test configurations that the
+            other checks must catch on their own).
     """
 
     workspace_min_m: tuple[float, float, float] = (-1.0, -1.0, 0.0)
@@ -53,6 +65,8 @@ class EnvelopeConfig:
     velocity_tolerance: float = 0.02
     acceleration_tolerance: float = 0.05
     position_tolerance_rad: float = 1e-6
+    self_collision_margin_m: float = 0.005
+    check_self_collision: bool = True
 
     def __post_init__(self):
         lo, hi = np.asarray(self.workspace_min_m, float), np.asarray(self.workspace_max_m, float)
@@ -61,7 +75,7 @@ class EnvelopeConfig:
             raise ValueError(f"workspace box: min {self.workspace_min_m} must lie below max {self.workspace_max_m} "
                              "in x, y and z (3 finite numbers each, m)")
         for name in ("table_margin_m", "link_clearance_m", "base_clearance_m", "velocity_tolerance",
-                     "acceleration_tolerance", "position_tolerance_rad"):
+                     "acceleration_tolerance", "position_tolerance_rad", "self_collision_margin_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and 0.0 <= value < 1.0):
                 raise ValueError(f"{name}: {value!r} is out of range; valid values lie in [0, 1)")
@@ -112,25 +126,28 @@ class SafetyEnvelope:
             self._column_min_r = np.array([np.nan] * 3 + [r + self.config.link_clearance_m] * (n_links - 3)
                                           + [r + self.config.base_clearance_m] * 4)
             self._column_top_m = robot.base_column_height_m
+        self._build_collision_model()
 
     # --- checks -------------------------------------------------------------------------------------------------
     def check_target(self, q: np.ndarray) -> None:
         """Check one joint target (7,) rad: finite, within the position limits, above the table, in the box.
 
         Raises:
-            EnvelopeViolation: kind "shape", "nan", "position", "table" or "workspace".
+            EnvelopeViolation: kind "shape", "nan", "position", "table", "base", "workspace" or "self_collision".
         """
         q = np.asarray(q, dtype=float)
         if q.shape != (7,):
             raise EnvelopeViolation("shape", f"joint target: expected shape (7,), got {q.shape}")
         self._check_positions(q[None], what="joint target")
         self._check_points(q[None], what="joint target")
+        self._check_self_collision(q[None], what="joint target")
 
     def check_trajectory(self, trajectory) -> None:
         """Check every sample of a `devices.arm.JointTrajectory`.
 
         Raises:
-            EnvelopeViolation: kind "shape", "nan", "position", "velocity", "acceleration", "table" or "workspace".
+            EnvelopeViolation: kind "shape", "nan", "position", "velocity", "acceleration", "table", "base",
+                "workspace" or "self_collision".
         """
         t = np.asarray(trajectory.times_s, dtype=float)
         q = np.asarray(trajectory.positions_rad, dtype=float)
@@ -169,6 +186,7 @@ class SafetyEnvelope:
             self._check_limit(np.abs(a_fd), a_max, "acceleration", "acceleration (finite difference of positions)",
                               "rad/s^2", t[1:-1])
         self._check_points(q, what="trajectory", times_s=t)
+        self._check_self_collision(q, what="trajectory", times_s=t)
 
     # --- geometry -----------------------------------------------------------------------------------------------
     def points_along(self, qs: np.ndarray) -> np.ndarray:
@@ -180,7 +198,128 @@ class SafetyEnvelope:
         z = self.points_along(qs)[..., 2]
         return float(np.min(z - self._min_z))
 
+    def geometry_problem(self, q: np.ndarray, clearance_slack_m: float = 0.0) -> tuple[str, str] | None:
+        """The first geometric check one configuration `q` (7,) rad fails, as (kind, message), or None.
+
+        The table, base-column and workspace checks of the plan (not the self-collision check), each loosened by
+        `clearance_slack_m` (m: the table clearances lowered, the base column's radius shrunk and the workspace box
+        grown by it): the execution monitor's check of a measured state.
+        """
+        q = np.asarray(q, dtype=float)
+        pts = self._points_one(q)
+        slack = clearance_slack_m
+        ok = bool(np.all(pts[:, 2] >= self._min_z - slack))
+        if ok and self._column_min_r is not None:
+            r = np.hypot(pts[:, 0], pts[:, 1])
+            low = pts[:, 2] < self._column_top_m + self._column_min_r - self.robot.base_column_radius_m
+            ok = not np.any(low & (r < self._column_min_r - slack))   # NaN radii (shoulder, upper arm): False
+        ok = ok and bool(np.all(pts >= self._box_lo - slack) and np.all(pts <= self._box_hi + slack))
+        if ok:
+            return None
+        try:
+            self._check_points(q[None], what="state", slack_m=clearance_slack_m)
+        except EnvelopeViolation as exc:
+            return exc.kind, str(exc).split("] ", 1)[-1]
+        return None
+
+    def _points_one(self, q: np.ndarray) -> np.ndarray:
+        """(P, 3) the checked points at one configuration (as `points_along`, one pass, no validation)."""
+        data = self._col_data
+        pin.framesForwardKinematics(self._col_model, data, self._to_pin.convert(q))
+        out = self._pts
+        for k, fid in enumerate(self._link_fids):
+            out[k] = data.oMf[fid].translation
+        grasp = data.oMf[self._grasp_fid]
+        out[len(self._link_fids):] = self._tip_offsets @ grasp.rotation.T + grasp.translation
+        return out
+
+    def self_collision(self, q: np.ndarray) -> tuple[str, str] | None:
+        """The first pair of non-adjacent links whose collision shapes come within `self_collision_margin_m` at
+        `q` (7,) rad, fingers open, as (link, link), or None."""
+        q_pin = self._to_pin.convert(np.asarray(q, dtype=float))
+        if pin.computeCollisions(self._col_model, self._col_data, self._geom, self._geom_data, q_pin, True):
+            for k, res in enumerate(self._geom_data.collisionResults):
+                if res.isCollision():
+                    return self._pair_links[k]
+        return None
+
+    @property
+    def reach_bound_m(self) -> float:
+        """An upper bound (m) on the distance of any checked point from any arm joint's axis, in every configuration:
+        the chain's joint-to-joint distances plus the farthest checked point from the last joint (each is fixed in
+        its link). A joint change dq moves every checked point by at most `reach_bound_m * sum(|dq|)`."""
+        return self._reach_m
+
+    @property
+    def collision_pairs(self) -> tuple[tuple[str, str], ...]:
+        """The link pairs the self-collision check tests (one entry per pair of collision shapes)."""
+        return tuple(self._pair_links)
+
+    @property
+    def excluded_adjacent_pairs(self) -> tuple[tuple[str, str], ...]:
+        """The pairs of links left out of the self-collision check because a joint connects them."""
+        return self._excluded
+
     # --- helpers ------------------------------------------------------------------------------------------------
+    def _build_collision_model(self) -> None:
+        """Pinocchio's geometry model of the URDF's collision shapes, adjacent-link pairs excluded."""
+        robot = self.robot
+        model = self._kin.model.copy()       # a data of its own: the kinematics' data is shared
+        geom = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+        link_of = [model.frames[o.parentFrame].name for o in geom.geometryObjects]
+        joint_of = [o.parentJoint for o in geom.geometryObjects]
+        adjacent, excluded, pairs = set(), set(), []
+        for j in range(1, model.njoints):
+            adjacent.add(frozenset((j, model.parents[j])))
+        for a in range(geom.ngeoms):
+            for b in range(a + 1, geom.ngeoms):
+                ja, jb = joint_of[a], joint_of[b]
+                if ja == jb:
+                    continue                  # one rigid body (links joined by fixed joints)
+                if frozenset((ja, jb)) in adjacent:
+                    excluded.add(tuple(sorted((link_of[a], link_of[b]))))
+                    continue
+                geom.addCollisionPair(pin.CollisionPair(a, b))
+                pairs.append((link_of[a], link_of[b]))
+        self._col_model, self._col_data = model, model.createData()
+        # The fast path of `geometry_problem`: the link frames, then the fingertip offsets in the grasp frame.
+        n_links = len(robot.arm_joint_names) + 1
+        self._link_fids = [model.getFrameId(f) for f in self._frames[:n_links]]
+        self._grasp_fid = model.getFrameId(robot.grasp_frame)
+        self._tip_offsets = np.array(self._offsets[n_links:])
+        self._pts = np.empty((len(self._frames), 3))
+        self._box_lo = np.asarray(self.config.workspace_min_m, dtype=float)
+        self._box_hi = np.asarray(self.config.workspace_max_m, dtype=float)
+        self._to_pin = PinConfiguration(self._kin, robot.finger_open_m)
+        origins = self._kin.frame_positions_along(robot.home_q[None], robot.arm_joint_names)[0]
+        last = self._kin.model.getJointId(robot.arm_joint_names[-1])
+        pin.framesForwardKinematics(model, self._col_data, self._to_pin.convert(robot.home_q))
+        tips = self._points_one(robot.home_q)
+        self._reach_m = float(np.sum(np.linalg.norm(np.diff(origins, axis=0), axis=1))
+                              + np.max(np.linalg.norm(tips - self._col_data.oMi[last].translation, axis=1)))
+        self._geom, self._geom_data = geom, pin.GeometryData(geom)
+        for req in self._geom_data.collisionRequests:
+            req.security_margin = self.config.self_collision_margin_m
+        self._pair_links = pairs
+        self._excluded = tuple(sorted(excluded))
+        hit = self.self_collision(robot.home_q)
+        if hit is not None:
+            raise ValueError(f"{robot.urdf_path.name}: links {hit[0]} and {hit[1]} touch at the home pose (within "
+                             f"{self.config.self_collision_margin_m} m); the self-collision check needs a home pose "
+                             "where only adjacent links touch")
+
+    def _check_self_collision(self, q: np.ndarray, what: str, times_s: np.ndarray | None = None) -> None:
+        if not self.config.check_self_collision:
+            return
+        for k in range(len(q)):
+            hit = self.self_collision(q[k])
+            if hit is not None:
+                when = f" at t = {times_s[k]:.4f} s" if times_s is not None else ""
+                raise EnvelopeViolation(
+                    "self_collision", f"{what}: links {hit[0]} and {hit[1]} come within "
+                                      f"{self.config.self_collision_margin_m:.3f} m of each other{when} (sample {k})",
+                    links=hit, sample=k, time_s=None if times_s is None else float(times_s[k]))
+
     def _check_positions(self, q: np.ndarray, what: str) -> None:
         bad = ~np.isfinite(q)
         if bad.any():
@@ -210,27 +349,29 @@ class SafetyEnvelope:
     def _base_limit(self, kind: str) -> np.ndarray:
         return self.robot.velocity_limits_rad_s if kind == "velocity" else self.robot.acceleration_limits_rad_s2
 
-    def _check_points(self, q: np.ndarray, what: str, times_s: np.ndarray | None = None) -> None:
+    def _check_points(self, q: np.ndarray, what: str, times_s: np.ndarray | None = None,
+                      slack_m: float = 0.0) -> None:
         pts = self.points_along(q)
-        z_short = self._min_z - pts[..., 2]
+        z_short = self._min_z - slack_m - pts[..., 2]
         if np.any(z_short > 0.0):
             k, p = np.unravel_index(int(np.argmax(z_short)), z_short.shape)
             when = f" at t = {times_s[k]:.4f} s" if times_s is not None else ""
             raise EnvelopeViolation(
                 "table", f"{what}: {self.point_names[p]} comes down to z = {pts[k, p, 2]:.4f} m{when} (sample {k}); "
-                         f"it must stay at least {self._min_z[p]:.3f} m above the table top (z = 0)")
+                         f"it must stay at least {self._min_z[p] - slack_m:.3f} m above the table top (z = 0)")
         if self._column_min_r is not None:
             r = np.hypot(pts[..., 0], pts[..., 1])
             low = pts[..., 2] < self._column_top_m + self._column_min_r - self.robot.base_column_radius_m
-            short = np.where(low & ~np.isnan(self._column_min_r), self._column_min_r - r, -np.inf)
+            short = np.where(low & ~np.isnan(self._column_min_r), self._column_min_r - slack_m - r, -np.inf)
             if np.any(short > 0.0):
                 k, p = np.unravel_index(int(np.argmax(short)), short.shape)
                 when = f" at t = {times_s[k]:.4f} s" if times_s is not None else ""
                 raise EnvelopeViolation(
                     "base", f"{what}: {self.point_names[p]} comes within {r[k, p]:.4f} m of the base axis{when} "
                             f"(sample {k}), at z = {pts[k, p, 2]:.4f} m; below {self._column_top_m:.3f} m it must "
-                            f"stay at least {self._column_min_r[p]:.3f} m from it (the base column)")
-        lo, hi = np.asarray(self.config.workspace_min_m), np.asarray(self.config.workspace_max_m)
+                            f"stay at least {self._column_min_r[p] - slack_m:.3f} m from it (the base column)")
+        lo = np.asarray(self.config.workspace_min_m) - slack_m
+        hi = np.asarray(self.config.workspace_max_m) + slack_m
         out = np.maximum(lo - pts, pts - hi)
         if np.any(out > 0.0):
             k, p, axis = np.unravel_index(int(np.argmax(out)), out.shape)

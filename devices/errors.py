@@ -22,13 +22,21 @@ class EnvelopeViolation(DeviceError):
 
     Attributes:
         kind: which check failed, one of `ENVELOPE_KINDS`.
+        links: the two links of a "self_collision", else None.
+        sample: index of the failing sample in the trajectory (set for "self_collision"), else None.
+        time_s: trajectory time of that sample (s), else None.
     """
 
-    def __init__(self, kind: str, message: str):
+    def __init__(self, kind: str, message: str, links: tuple[str, str] | None = None, sample: int | None = None,
+                 time_s: float | None = None):
         if kind not in ENVELOPE_KINDS:
             raise ValueError(f"EnvelopeViolation kind {kind!r} is not valid; valid kinds are {', '.join(ENVELOPE_KINDS)}")
         super().__init__(f"[{kind}] {message}")
         self.kind = kind
+        self.links = links
+        self.sample = sample
+        self.time_s = time_s
 
 
-ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table", "base")
+ENVELOPE_KINDS = ("nan", "shape", "position", "velocity", "acceleration", "workspace", "table", "base",
+                  "self_collision")

@@ -172,11 +172,11 @@ class Mover:
         self.moving_s += result.duration_s
         if self.log is not None:
             self.log.emit("move", result.final_state.time_s, purpose=purpose, duration_s=result.duration_s,
-                          completed=result.completed, max_tracking_error_rad=result.max_tracking_error_rad)
+                          completed=result.completed, max_tracking_error_rad=result.max_tracking_error_rad,
+                          stop_reason=result.stop_reason.value)
         if not result.completed:
             raise DriverError(f"the {purpose or 'move'} motion was stopped after {result.duration_s:.3f} s "
-                              f"(tracking error {result.max_tracking_error_rad:.4f} rad, or a contact with the "
-                              "table)")
+                              f"({result.stop_reason.value}: {result.stop_message})")
         return result
 
 

@@ -227,6 +227,20 @@ class SimulatedArm:
         """(7,) measured arm joint velocities (rad/s)."""
         return np.array([s[1] for s in self._joint_states(self.arm_joints)])
 
+    def joint_torques(self) -> np.ndarray:
+        """(7,) torques the arm motors applied in the last step (N·m; PyBullet's applied joint motor torque)."""
+        return np.array([s[3] for s in self._joint_states(self.arm_joints)])
+
+    def joint_state_lists(self) -> tuple[list[float], list[float], list[float]]:
+        """Measured arm joint angles (rad), velocities (rad/s) and applied motor torques (N·m) of the last step, as
+        three lists of 7 floats from one `getJointStates` call (for per-step loops)."""
+        states = self._joint_states(self.arm_joints)
+        return [s[0] for s in states], [s[1] for s in states], [s[3] for s in states]
+
+    def finger_forces(self) -> np.ndarray:
+        """(F,) forces the finger motors applied in the last step (N per finger, along each finger joint's axis)."""
+        return np.array([s[3] for s in self._joint_states(self.finger_joints)])
+
     def finger_positions(self) -> np.ndarray:
         """(F,) measured finger joint positions (m per finger)."""
         return np.array([s[0] for s in self._joint_states(self.finger_joints)])

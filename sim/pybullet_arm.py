@@ -3,24 +3,31 @@
 The simulated rig's implementation of the device interface (`devices.arm`). Trajectories run by stepping physics at the world's fixed
 step with the arm motors' targets (position and feed-forward velocity) interpolated from the trajectory's samples at
 each step's end time; the motors keep the URDF's effort and velocity limits (`sim.arm.SimulatedArm`), so the arm is
-never teleported. The gripper closes by its finger motors with a force cap and holds by contact and friction. The
-wrist frame is rendered at the moment it is asked for. Every step is checked for contacts between the arm and the
-table or floor, which tests assert to be zero.
+never teleported. Every measured state goes to the execution monitor (`ArmDriver.execute`, `devices.monitor`) with
+the motors' applied torques as the measured joint torques, so an unexpected contact stops the arm on the external
+torque estimate, as on a real Gen3. The gripper closes by its finger motors with a force cap and holds by contact
+and friction; `gripper_state` derives "object detected" from the finger positions, velocities and the finger motors'
+applied forces (`devices.gripper`), as the 2F-85 does from its position and motor current. The wrist frame is
+rendered at the moment it is asked for.
+
+Contacts between the arm and the table or floor are counted at every step (`table_contact_steps`), for the report
+and the tests only: nothing the driver or the recovery decides depends on them.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, WristFrame
+from devices.arm import (ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, StateCallback,
+                         WristFrame)
 from devices.envelope import SafetyEnvelope
 from devices.errors import DriverError
+from devices.gripper import STALL_SPEED_M_S, gripper_state
+from devices.monitor import MonitorConfig
 
-FINGER_STALL_SPEED_M_S = 2e-3
+FINGER_STALL_SPEED_M_S = STALL_SPEED_M_S
 """Finger joint speed (m/s) below which a finger counts as stopped."""
 FINGER_STALL_STEPS = 25
 """Consecutive physics steps both fingers must be stopped for a gripper command to return."""
-HOLDING_MIN_GAP_M = 2e-3
-"""A pad gap (m) at or below this means the fingers closed on nothing."""
 
 
 class PyBulletDriver(ArmDriver):
@@ -31,19 +38,19 @@ class PyBulletDriver(ArmDriver):
         envelope: the safety envelope; by default `SafetyEnvelope(world.robot)`.
         finger_force_n: default gripper force cap (N); None = `sim.arm.DEFAULT_FINGER_FORCE_N`.
         start_tolerance_rad: largest difference between a trajectory's first sample and the measured joints.
-        abort_tracking_error_rad: a tracking error above this stops the execution (the arm is blocked).
-        stop_on_table_contact: stop the execution (holding where the arm is) at the first arm-table contact.
         gripper_timeout_s: longest a gripper command may take (s).
+        monitor: the execution monitor's thresholds (default `MonitorConfig()`).
 
     Attributes:
-        table_contact_steps: physics steps, since connect, with any contact between the arm and the table or floor.
+        table_contact_steps: physics steps, since connect, with any contact between the arm and the table or floor
+            (simulator truth for the report; never used to decide anything).
         steps: physics steps taken by this driver since connect.
     """
 
     def __init__(self, world, envelope: SafetyEnvelope | None = None, finger_force_n: float | None = None,
-                 start_tolerance_rad: float = 0.02, abort_tracking_error_rad: float = 0.1,
-                 stop_on_table_contact: bool = True, gripper_timeout_s: float = 3.0):
-        super().__init__(world.robot, envelope or SafetyEnvelope(world.robot))
+                 start_tolerance_rad: float = 0.02, gripper_timeout_s: float = 3.0,
+                 monitor: MonitorConfig | None = None):
+        super().__init__(world.robot, envelope or SafetyEnvelope(world.robot), monitor)
         if envelope is not None and envelope.robot is not world.robot and envelope.robot.name != world.robot.name:
             raise DriverError(f"envelope is for robot {envelope.robot.name!r}, the world's arm is "
                               f"{world.robot.name!r}")
@@ -52,18 +59,15 @@ class PyBulletDriver(ArmDriver):
         if finger_force_n is not None:
             self.arm.check_finger_force(finger_force_n)
         self.finger_force_n = float(finger_force_n) if finger_force_n is not None else self.arm.finger_force_n
-        for name, value in (("start_tolerance_rad", start_tolerance_rad),
-                            ("abort_tracking_error_rad", abort_tracking_error_rad),
-                            ("gripper_timeout_s", gripper_timeout_s)):
+        for name, value in (("start_tolerance_rad", start_tolerance_rad), ("gripper_timeout_s", gripper_timeout_s)):
             if not (np.isfinite(value) and value > 0):
                 raise DriverError(f"{name}: {value!r} is not valid; expected a positive number")
         self.start_tolerance_rad = float(start_tolerance_rad)
-        self.abort_tracking_error_rad = float(abort_tracking_error_rad)
-        self.stop_on_table_contact = bool(stop_on_table_contact)
         self.gripper_timeout_s = float(gripper_timeout_s)
         self.connected = False
         self.table_contact_steps = 0
         self.steps = 0
+        self._grip_force_n = self.finger_force_n      # the last gripper command's force cap (N)
 
     # --- lifecycle ---------------------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -95,7 +99,8 @@ class PyBulletDriver(ArmDriver):
         return self.world.scenario.physics.time_step_s
 
     def _step(self) -> bool:
-        """One physics step; True when the arm touches the table or floor after it."""
+        """One physics step; counts an arm-table (or floor) contact after it, for the report, and returns whether
+        there was one (report-only truth: no decision of the driver uses it)."""
         w = self.world
         w.step()
         self.steps += 1
@@ -106,10 +111,12 @@ class PyBulletDriver(ArmDriver):
 
     # --- arm ---------------------------------------------------------------------------------------------------
     def joint_state(self) -> JointState:
+        """Measured joints, with the arm motors' torques of the last step as the measured joint torques."""
         self._require_connected()
-        return JointState(self.world.time_s, self.arm.joint_positions(), self.arm.joint_velocities())
+        q, v, tau = self.arm.joint_state_lists()
+        return JointState(self.world.time_s, q, v, tau)
 
-    def _execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+    def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:
         self._require_connected()
         start = self.joint_state()
         gap = np.abs(trajectory.positions_rad[0] - start.positions_rad)
@@ -130,15 +137,16 @@ class PyBulletDriver(ArmDriver):
         t0 = self.world.time_s
         max_err = 0.0
         completed = True
-        arm = self.arm
-        for q_target, v_target, q_list in zip(q_steps, v_steps, q_steps.tolist()):
+        arm, world = self.arm, self.world
+        for t_k, q_target, v_target, q_list in zip(t_steps.tolist(), q_steps, v_steps, q_steps.tolist()):
             arm.command_positions(q_target, v_target)
-            touching = self._step()
+            self._step()
+            q_m, v_m, tau_m = arm.joint_state_lists()
             # Largest |measured - target| joint angle: max(abs(...)) over floats is np.max(np.abs(...)) exactly.
-            err = max([abs(m - c) for m, c in zip(arm.joint_positions_list(), q_list)])
+            err = max([abs(m - c) for m, c in zip(q_m, q_list)])
             if err > max_err:
                 max_err = err
-            if (touching and self.stop_on_table_contact) or err > self.abort_tracking_error_rad:
+            if on_state(JointState(world.time_s, q_m, v_m, tau_m), t_k) is not None:
                 completed = False
                 arm.command_positions(arm.joint_positions())
                 break
@@ -162,6 +170,7 @@ class PyBulletDriver(ArmDriver):
             self.arm.command_fingers(position_m, force_n)
         except ValueError as exc:
             raise DriverError(str(exc)) from None
+        self._grip_force_n = float(force_n)
         still = 0
         for _ in range(int(round(self.gripper_timeout_s / self.time_step_s))):
             self._step()
@@ -184,16 +193,17 @@ class PyBulletDriver(ArmDriver):
         return self._move_fingers(self.robot.finger_closed_m, force)
 
     def gripper_state(self) -> GripperState:
-        """Pad gap and "object detected": both fingers stopped short of closed, each touching the same body."""
+        """Pad gap, requested gap, grip force and "object detected", from the finger joints' positions and velocities
+        and the finger motors' applied forces (`devices.gripper`): no contact query."""
         self._require_connected()
+        closed = self.robot.finger_closed_m
         fingers = self.arm.finger_positions()
-        gap = float(np.sum(fingers - self.robot.finger_closed_m))
-        stopped = bool(np.all(np.abs(self.arm.finger_velocities()) < FINGER_STALL_SPEED_M_S))
-        closing = self.arm.finger_target_m < float(np.min(fingers)) - 1e-4
-        touched = self.arm.finger_contact_bodies()
-        common = set.intersection(*touched) - {self.world.table_id, self.world.floor_id} if touched else set()
-        holding = stopped and closing and gap > HOLDING_MIN_GAP_M and bool(common)
-        return GripperState(gap, holding)
+        width = float(np.sum(fingers - closed))
+        requested = float(len(fingers) * (self.arm.finger_target_m - closed))
+        speed = float(np.max(np.abs(self.arm.finger_velocities())))
+        # A finger joint's coordinate grows as it opens, so the squeezing force is minus the motor's applied force.
+        force = float(np.mean(-self.arm.finger_forces()))
+        return gripper_state(width, requested, speed, force, self._grip_force_n)
 
     # --- camera ------------------------------------------------------------------------------------------------
     def wrist_frame(self) -> WristFrame:

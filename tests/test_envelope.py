@@ -29,9 +29,10 @@ class RecordingDriver(ArmDriver):
     def joint_state(self):
         return JointState(0.0, self.q, np.zeros(7))
 
-    def _execute(self, trajectory):
+    def _execute(self, trajectory, on_state):
         self.sent.append(trajectory)
         self.q = trajectory.positions_rad[-1].copy()
+        on_state(self.joint_state(), trajectory.duration_s)        # a teleporting arm: one state, at the end
         return ExecutionResult(True, self.joint_state(), 0.0, trajectory.duration_s)
 
     def wait(self, duration_s):
@@ -179,8 +180,10 @@ def test_base_column_violation(driver):
     no_column = dataclasses.replace(GEN3, base_column_radius_m=None, base_column_height_m=None)
 
     def leaning_grasp(x, yaw=np.pi / 2, tilt_deg=45.0):   # leaning towards the base, solved without the column
+        # (nor the self-collision check: a finger inside the base is also a self-collision, caught after the base)
         return solve_grasp_pose(no_column, [x, 0.0, 0.03], yaw_rad=yaw, tilt_rad=-np.radians(tilt_deg),
-                                current_q=GEN3.drop_seed_q, envelope=SafetyEnvelope(no_column)).q
+                                current_q=GEN3.drop_seed_q,
+                                envelope=SafetyEnvelope(no_column, EnvelopeConfig(check_self_collision=False))).q
 
     q_in = leaning_grasp(0.065)
     tips = SafetyEnvelope(GEN3).points_along(q_in[None])[0, -4:]

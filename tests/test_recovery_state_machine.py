@@ -49,9 +49,10 @@ class FakeArm(ArmDriver):
     def joint_state(self):
         return JointState(self.t, self.q, np.zeros(7))
 
-    def _execute(self, trajectory):
+    def _execute(self, trajectory, on_state):
         self.q = np.array(trajectory.positions_rad[-1])
         self.t += trajectory.duration_s
+        on_state(self.joint_state(), trajectory.duration_s)        # a teleporting arm: one state, at the end
         return ExecutionResult(True, self.joint_state(), 0.0, trajectory.duration_s)
 
     def wait(self, duration_s):

@@ -1,0 +1,59 @@
+"""External joint torque from measured joint torques and the robot's rigid-body model: the contact signal a real arm
+has.
+
+    tau_external = tau_measured - RNEA(q, v, a)
+
+with `pin.rnea` (recursive Newton-Euler inverse dynamics) over the URDF's inertias and gravity: `q`, `v` the measured
+joint positions and velocities, `a` the accelerations the trajectory commands at that moment. In free motion the
+residual is the model's error (friction, the motors' own dynamics, a light payload); a contact adds the torque of its
+force at every joint between the base and the contact point. The Gen3 reports the joint torques of its torque sensors
+in its cyclic feedback; the PyBullet driver reports its motors' applied torques.
+
+The finger joints, which the arm's state does not carry, are held at `finger_m` in the model (the open position by
+default: the 2F-85's fingers weigh about 0.14 kg, so where they are moves the residual by a few mN·m).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from devices.pin_config import PinConfiguration
+from robots.description import RobotDescription
+from robots.kinematics import arm_kinematics
+
+
+class ExternalTorqueEstimator:
+    """`external_nm(q, v, a, tau)`: (7,) estimated external torque per arm joint (N·m).
+
+    Args:
+        robot: the robot description (its URDF's inertias; gravity along world -z, 9.81 m/s^2).
+        finger_m: finger joint position used in the model (m per finger; None = the open position).
+    """
+
+    def __init__(self, robot: RobotDescription, finger_m: float | None = None):
+        kin = arm_kinematics(robot)
+        # A model and data of its own: the envelope's kinematics share the cached model's data.
+        self._model = kin.model.copy()
+        self._model.gravity = pin.Motion(np.array([0.0, 0.0, -9.81, 0.0, 0.0, 0.0]))
+        self._data = self._model.createData()
+        self._kin = kin
+        self._finger_m = float(robot.finger_open_m if finger_m is None else finger_m)
+        self._v = np.zeros(self._model.nv)
+        self._a = np.zeros(self._model.nv)
+        self._iv = kin.v_index
+        self._to_pin = PinConfiguration(kin, self._finger_m)
+
+    def model_torque_nm(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """(7,) joint torques (N·m) the rigid-body model needs for accelerations `a` (7,) rad/s^2 at positions `q`
+        (7,) rad and velocities `v` (7,) rad/s, gravity included."""
+        self._v[self._iv] = v
+        self._a[self._iv] = a
+        tau = pin.rnea(self._model, self._data, self._to_pin.convert(np.asarray(q, dtype=float)), self._v, self._a)
+        return tau[self._iv]
+
+    def external_nm(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, tau_measured: np.ndarray) -> np.ndarray:
+        """(7,) measured minus model joint torque (N·m): the estimate of the external torque at each joint."""
+        return np.asarray(tau_measured, dtype=float) - self.model_torque_nm(q, v, a)
+
+
+__all__ = ["ExternalTorqueEstimator"]
