@@ -18,8 +18,9 @@ A command (one joint target, or a whole sampled trajectory) passes only when eve
   (`pin.buildGeomFromUrdf(..., COLLISION)`, checked by the coal/hpp-fcl library the pin wheel ships) at every
   sample, the fingers open (their widest), every pair of geometries on different links tested with a security
   margin of `self_collision_margin_m`, except the pairs on adjacent links (a joint's parent and child links, whose
-  shapes meet at the joint by construction; links joined by fixed joints count as one). With those pairs excluded no
-  pair touches at the robot file's home pose, which the constructor checks.
+  shapes meet at the joint by construction; links joined by fixed joints count as one). Mesh shapes (the Panda's)
+  are checked as their convex hulls first and, where the hulls touch, as the meshes. With those pairs excluded no pair touches at the robot file's home pose (Gen3
+  and Panda), which the constructor checks.
 
 A failed check raises `EnvelopeViolation(kind=...)`, whose message names the sample, joint or point, the bad value and
 the valid range (a self-collision: the two links, the sample and its time, also as the exception's `links`, `sample`
@@ -237,10 +238,16 @@ class SafetyEnvelope:
         """The first pair of non-adjacent links whose collision shapes come within `self_collision_margin_m` at
         `q` (7,) rad, fingers open, as (link, link), or None."""
         q_pin = self._to_pin.convert(np.asarray(q, dtype=float))
-        if pin.computeCollisions(self._col_model, self._col_data, self._geom, self._geom_data, q_pin, True):
-            for k, res in enumerate(self._geom_data.collisionResults):
-                if res.isCollision():
-                    return self._pair_links[k]
+        if not pin.computeCollisions(self._col_model, self._col_data, self._geom, self._geom_data, q_pin, True):
+            return None
+        geom, data = self._geom, self._geom_data
+        if self._exact is not None:           # meshes: a hull hit is confirmed on the meshes themselves
+            geom, data = self._exact
+            if not pin.computeCollisions(self._col_model, self._col_data, geom, data, q_pin, True):
+                return None
+        for k, res in enumerate(data.collisionResults):
+            if res.isCollision():
+                return self._pair_links[k]
         return None
 
     @property
@@ -265,7 +272,18 @@ class SafetyEnvelope:
         """Pinocchio's geometry model of the URDF's collision shapes, adjacent-link pairs excluded."""
         robot = self.robot
         model = self._kin.model.copy()       # a data of its own: the kinematics' data is shared
-        geom = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION)
+        # Meshes named package://<pkg>/... are looked up under every folder above the URDF.
+        dirs = [str(p) for p in robot.urdf_path.resolve().parents]
+        geom = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=dirs)
+        exact = pin.buildGeomFromUrdf(model, str(robot.urdf_path), pin.GeometryType.COLLISION, package_dirs=dirs)
+        has_mesh = False
+        for obj in geom.geometryObjects:
+            # A mesh is checked first as its convex hull (GJK on hulls is an order of magnitude faster than a
+            # mesh-mesh BVH test, and a hull contains its mesh), and a hull hit again on the mesh itself.
+            if hasattr(obj.geometry, "buildConvexRepresentation"):
+                obj.geometry.buildConvexRepresentation(False)
+                obj.geometry = obj.geometry.convex
+                has_mesh = True
         link_of = [model.frames[o.parentFrame].name for o in geom.geometryObjects]
         joint_of = [o.parentJoint for o in geom.geometryObjects]
         adjacent, excluded, pairs = set(), set(), []
@@ -280,6 +298,7 @@ class SafetyEnvelope:
                     excluded.add(tuple(sorted((link_of[a], link_of[b]))))
                     continue
                 geom.addCollisionPair(pin.CollisionPair(a, b))
+                exact.addCollisionPair(pin.CollisionPair(a, b))
                 pairs.append((link_of[a], link_of[b]))
         self._col_model, self._col_data = model, model.createData()
         # The fast path of `geometry_problem`: the link frames, then the fingertip offsets in the grasp frame.
@@ -298,8 +317,10 @@ class SafetyEnvelope:
         self._reach_m = float(np.sum(np.linalg.norm(np.diff(origins, axis=0), axis=1))
                               + np.max(np.linalg.norm(tips - self._col_data.oMi[last].translation, axis=1)))
         self._geom, self._geom_data = geom, pin.GeometryData(geom)
-        for req in self._geom_data.collisionRequests:
-            req.security_margin = self.config.self_collision_margin_m
+        self._exact = (exact, pin.GeometryData(exact)) if has_mesh else None
+        for data in (self._geom_data,) + ((self._exact[1],) if has_mesh else ()):
+            for req in data.collisionRequests:
+                req.security_margin = self.config.self_collision_margin_m
         self._pair_links = pairs
         self._excluded = tuple(sorted(excluded))
         hit = self.self_collision(robot.home_q)

@@ -42,7 +42,19 @@ from devices.errors import DriverError
 from devices.torque import ExternalTorqueEstimator
 
 DEFAULT_EXTERNAL_TORQUE_LIMITS_NM = (3.0, 9.0, 3.5, 4.5, 1.5, 2.5, 1.0)
-"""Default per-joint thresholds on the estimated external torque (N·m), see the module docstring."""
+"""The Gen3's default per-joint thresholds on the estimated external torque (N·m), see the module docstring."""
+ROBOT_EXTERNAL_TORQUE_LIMITS_NM: dict[str, tuple[float, ...] | None] = {
+    "gen3": DEFAULT_EXTERNAL_TORQUE_LIMITS_NM,
+    "panda": None,
+}
+"""Default thresholds by robot name (`RobotDescription.name`), each measured as the module docstring says; None: no
+useful threshold, the torque check is off. The Panda's free-motion residual with the commanded accelerations
+reaches (25, 39, 23, 17, 1.3, 5.0, 0.5) N·m (`bench/torque_residual.py --scenario panda_cube_30cm --predictor
+search-only --episodes 10`, 66 motions): its plans accelerate at up to 15-20 rad/s^2, which the simulated motors
+follow with a lag, and three times that would exceed its 87 N·m motors. It needs an estimator that does not use
+the commanded acceleration (a generalised-momentum observer) before it gets a torque stop."""
+ROBOT_DEFAULT = "robot default"
+"""`MonitorConfig.external_torque_limits_nm` value that picks the robot's entry of `ROBOT_EXTERNAL_TORQUE_LIMITS_NM`."""
 
 
 @dataclass(frozen=True)
@@ -51,7 +63,8 @@ class MonitorConfig:
 
     Attributes:
         max_deviation_rad: largest |measured - commanded| joint angle before a stop (rad).
-        external_torque_limits_nm: (7,) largest |estimated external torque| per joint before a stop (N·m); None
+        external_torque_limits_nm: (7,) largest |estimated external torque| per joint before a stop (N·m);
+            `ROBOT_DEFAULT` (the default) takes the robot's entry of `ROBOT_EXTERNAL_TORQUE_LIMITS_NM`; None
             switches the torque check off.
         position_tolerance_rad: how far beyond the robot file's limits a measured joint may read (rad).
         clearance_slack_m: how far past the envelope's table clearance, base column and workspace box a measured
@@ -59,7 +72,7 @@ class MonitorConfig:
     """
 
     max_deviation_rad: float = 0.05
-    external_torque_limits_nm: tuple[float, ...] | None = DEFAULT_EXTERNAL_TORQUE_LIMITS_NM
+    external_torque_limits_nm: tuple[float, ...] | str | None = ROBOT_DEFAULT
     position_tolerance_rad: float = 0.01
     clearance_slack_m: float = 0.003
 
@@ -71,22 +84,43 @@ class MonitorConfig:
         if self.max_deviation_rad <= 0.0:
             raise ValueError(f"max_deviation_rad: {self.max_deviation_rad!r} is not valid; expected a number > 0")
         lim = self.external_torque_limits_nm
-        if lim is not None:
+        if isinstance(lim, str) and lim != ROBOT_DEFAULT:
+            raise ValueError(f"external_torque_limits_nm: {lim!r} is not valid; expected 7 positive numbers (N·m), "
+                             f"{ROBOT_DEFAULT!r}, or None")
+        if lim is not None and not isinstance(lim, str):
             arr = np.asarray(lim, dtype=float)
             if arr.shape != (7,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
                 raise ValueError(f"external_torque_limits_nm: {lim!r} is not valid; expected 7 positive numbers "
                                  "(N·m), or None to switch the torque check off")
             object.__setattr__(self, "external_torque_limits_nm", tuple(float(x) for x in arr))
 
+    def torque_limits_for(self, robot) -> tuple[float, ...] | None:
+        """The (7,) thresholds (N·m) for `robot`, or None (check off).
 
-_ESTIMATORS: dict[int, ExternalTorqueEstimator] = {}
+        Raises:
+            DriverError: `ROBOT_DEFAULT` for a robot with no measured defaults (the message lists those robots).
+        """
+        lim = self.external_torque_limits_nm
+        if not isinstance(lim, str):
+            return lim
+        if robot.name not in ROBOT_EXTERNAL_TORQUE_LIMITS_NM:
+            raise DriverError(f"no default external-torque thresholds for robot {robot.name!r}; robots with "
+                              f"defaults are {', '.join(ROBOT_EXTERNAL_TORQUE_LIMITS_NM)}: measure its free-motion "
+                              "residual (bench/torque_residual.py) and pass MonitorConfig(external_torque_limits_nm="
+                              "...), or None to switch the check off")
+        return ROBOT_EXTERNAL_TORQUE_LIMITS_NM[robot.name]
+
+
+_ESTIMATORS: dict[int, tuple] = {}
 
 
 def _estimator(envelope) -> ExternalTorqueEstimator:
-    est = _ESTIMATORS.get(id(envelope.robot))
-    if est is None:
-        est = _ESTIMATORS[id(envelope.robot)] = ExternalTorqueEstimator(envelope.robot)
-    return est
+    """One estimator per robot description (it holds the description, so its id is not reused)."""
+    robot = envelope.robot
+    entry = _ESTIMATORS.get(id(robot))
+    if entry is None or entry[0] is not robot:
+        entry = _ESTIMATORS[id(robot)] = (robot, ExternalTorqueEstimator(robot))
+    return entry[1]
 
 
 class ExecutionMonitor:
@@ -115,7 +149,7 @@ class ExecutionMonitor:
         self._tl = trajectory.times_s.tolist()
         self._ql = trajectory.positions_rad.tolist()
         self._al = trajectory.accelerations_rad_s2.tolist()
-        lim = self.config.external_torque_limits_nm
+        lim = self.config.torque_limits_for(robot)
         self._tau_liml = None if lim is None else list(lim)
         self._estimator = _estimator(envelope) if lim is not None else None
         self._peak = [-1.0] * 7 if lim is not None else None
@@ -176,10 +210,8 @@ class ExecutionMonitor:
         if self._estimator is not None and state.torques_nm is not None:
             ext = [abs(x) for x in
                    self._estimator.external_nm(q, state.velocities_rad_s, a_cmd, state.torques_nm).tolist()]
-            peak = self._peak
+            self._peak = [max(p, e) for p, e in zip(self._peak, ext)]
             for j, (e, lim) in enumerate(zip(ext, self._tau_liml)):
-                if e > peak[j]:
-                    peak[j] = e
                 if e > lim:
                     return self._stop(StopReason.EXTERNAL_TORQUE,
                                       f"estimated external torque at {self._names[j]} is {e:.3f} N·m at "
@@ -231,4 +263,5 @@ class ExecutionMonitor:
                                    peak_external_torque_nm=self.peak_external_nm, states_checked=self.states)
 
 
-__all__ = ["DEFAULT_EXTERNAL_TORQUE_LIMITS_NM", "MonitorConfig", "ExecutionMonitor"]
+__all__ = ["DEFAULT_EXTERNAL_TORQUE_LIMITS_NM", "ROBOT_EXTERNAL_TORQUE_LIMITS_NM", "ROBOT_DEFAULT", "MonitorConfig",
+           "ExecutionMonitor"]

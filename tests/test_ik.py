@@ -37,11 +37,19 @@ def test_view_pose_matches_forward_kinematics_over_200_random_targets(robot):
     reg = REGION[robot.name]
     worst_pos = worst_ang = 0.0
     current = robot.drop_seed_q
+    refused = 0
     for i in range(200):
         yaw = None if i % 2 == 0 else rng.uniform(-np.pi, np.pi)
         xy = _random_xy(rng, reg["radius"] if yaw is None else reg["radius_any_yaw"])
         h = rng.uniform(*reg["view_h"])
-        sol = solve_view_pose(robot, xy, h, yaw_rad=yaw, current_q=current)
+        try:
+            sol = solve_view_pose(robot, xy, h, yaw_rad=yaw, current_q=current)
+        except IKFailed as exc:
+            # The envelope's self-collision check refuses a pose whose every IK answer folds the arm onto itself
+            # (the Panda, low behind its base: link 5 on link 2, in contact on the meshes).
+            assert "self_collision" in str(exc), str(exc)
+            refused += 1
+            continue
         T = forward_kinematics(robot, sol.q, robot.camera_frame)     # independent FK, not the solver's own pose
         want_yaw = sol.yaw_rad if yaw is None else yaw
         worst_pos = max(worst_pos, np.linalg.norm(T[:3, 3] - [xy[0], xy[1], h]))
@@ -53,6 +61,7 @@ def test_view_pose_matches_forward_kinematics_over_200_random_targets(robot):
         assert np.all(np.abs(sol.q[c] - current[c]) <= np.pi + 1e-9)
         if i % 10 == 0:
             current = sol.q
+    assert refused <= 2
     assert worst_pos < POS_TOL_M and worst_ang < ANG_TOL_RAD, (worst_pos, np.degrees(worst_ang))
 
 

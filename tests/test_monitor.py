@@ -191,3 +191,45 @@ def test_bad_monitor_settings_are_refused():
         MonitorConfig(max_deviation_rad=0.0)
     with pytest.raises(ValueError, match="clearance_slack_m"):
         MonitorConfig(clearance_slack_m=float("nan"))
+    with pytest.raises(ValueError, match="robot default"):
+        MonitorConfig(external_torque_limits_nm="gen3")
+
+
+def test_torque_thresholds_are_the_robots_own(world):
+    import dataclasses
+
+    from devices.monitor import ROBOT_DEFAULT
+
+    assert MonitorConfig().external_torque_limits_nm == ROBOT_DEFAULT
+    assert MonitorConfig().torque_limits_for(world.robot) == DEFAULT_EXTERNAL_TORQUE_LIMITS_NM
+    unknown = dataclasses.replace(world.robot, name="ur5")
+    with pytest.raises(DriverError, match="no default external-torque thresholds for robot 'ur5'.*gen3, panda"):
+        MonitorConfig().torque_limits_for(unknown)
+    assert MonitorConfig(external_torque_limits_nm=(5.0,) * 7).torque_limits_for(unknown) == (5.0,) * 7
+
+
+def test_the_fast_per_state_paths_match_the_plan_checks(world):
+    """The monitor's vectorised conversion and one-pass forward kinematics give the kinematics' own answers, and the
+    reach bound it relies on to skip the geometry of states near a checked sample holds."""
+    from devices.pin_config import PinConfiguration
+
+    robot = world.robot
+    env = SafetyEnvelope(robot)
+    kin = arm_kinematics(robot)
+    conv = PinConfiguration(kin, robot.finger_open_m)
+    rng = np.random.default_rng(SEEDS[20])
+    lo, hi = np.clip(robot.lower_limits_rad, -np.pi, np.pi), np.clip(robot.upper_limits_rad, -np.pi, np.pi)
+    for _ in range(200):
+        q = rng.uniform(lo, hi)
+        assert np.allclose(conv.convert(q), kin.to_pin(q, robot.finger_open_m), rtol=0, atol=1e-15)
+        pts = env.points_along(q[None])[0]
+        assert np.allclose(env._points_one(q), pts, rtol=0, atol=1e-12)
+        slow_ok = True
+        try:
+            env._check_points(q[None], "state", slack_m=0.003)
+        except Exception:
+            slow_ok = False
+        assert (env.geometry_problem(q, 0.003) is None) == slow_ok
+        dq = rng.uniform(-0.05, 0.05, 7) * (rng.uniform(size=7) < 0.5)
+        moved = np.linalg.norm(env.points_along((q + dq)[None])[0] - pts, axis=1).max()
+        assert moved <= env.reach_bound_m * np.abs(dq).sum() + 1e-12
