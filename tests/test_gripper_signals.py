@@ -84,3 +84,27 @@ def test_closing_on_nothing_reaches_the_requested_position(world):
         state = driver.close_gripper(40.0)
         assert state.object_status is ObjectDetection.AT_REQUESTED and not state.holding
         assert state.width_m < 1e-3 and abs(state.force_n) < 0.2 * 40.0
+
+
+@pytest.mark.slow
+def test_gripper_and_truth_agree_and_no_motion_stops_over_seeded_episodes():
+    """Closed-loop episodes: the gripper's reading at the end agrees with the simulator's truth, every grasp it
+    claims the simulator confirms, and no free motion is stopped (torque, deviation or geometry)."""
+    import io
+    import json
+
+    from demo.trial import TrialRunner
+    from recovery.prediction import load_predictor
+    from rig.seeds import block
+
+    events = io.StringIO()
+    grasped = 0
+    with TrialRunner(load_scenario("cube_30cm"), load_predictor("search-only"), events_jsonl=events) as runner:
+        for seed in block("tests").seeds(6, offset=1600):
+            r = runner.run(seed)
+            assert r.extra["gripper_holding"] == r.extra["truth_held"], f"seed {seed}"
+            assert r.outcome != "missed" and r.table_contact_steps == 0 and r.envelope_violations == 0
+            grasped += r.outcome == "grasped"
+    assert grasped >= 4                                  # most end held, so the agreement is tested on held objects
+    moves = [e for e in map(json.loads, events.getvalue().splitlines()) if e["event"] == "move"]
+    assert moves and all(e["stop_reason"] == "completed" for e in moves)
