@@ -14,9 +14,13 @@ whose world is reused over trials: each seed is reproducible) and the recovery's
    position, whether the object is really held, the arm-table contact steps.
 
 The trial's outcome is "grasped" when the recovery reports a grasp and the ground truth agrees, "missed" when the
-recovery reports a grasp that the ground truth does not confirm (a silent miss), else "asked_for_help". A rig without
-ground truth (a real arm) cannot verify a grasp: its outcome is "grasped_unverified", and the end error and true end
-are unknown (NaN here, null in the report; `UNVERIFIED_FIELDS` lists what is not verified).
+recovery reports a grasp that the ground truth does not confirm (a silent miss), else "asked_for_help". The two sides
+are independent: the recovery's claim rests on the gripper's "object detected" (finger position, speed and motor
+force, `devices.gripper`), the truth on the simulator's contacts and the object's height (`sim.episode_truth`). At
+the end of every trial the gripper's own reading and the truth are kept side by side in
+`TrialResult.extra["gripper_holding"]` / `["truth_held"]`. A rig without ground truth (a real arm) cannot verify a
+grasp: its outcome is "grasped_unverified", and the end error and true end are unknown (NaN here, null in the
+report; `UNVERIFIED_FIELDS` lists what is not verified).
 """
 from __future__ import annotations
 
@@ -181,6 +185,7 @@ class TrialRunner:
             outcome = recover(driver, self.predictor, obs, sc.table, sc.recovery, self.kinematics, mover, log)
             held = (truth_src.object_held(self.rest_height_m, 0.5 * sc.recovery.lift_height_m)
                     if truth_src is not None else None)
+            gripper = driver.gripper_state()
         finally:
             rig.disconnect()
             if recorder is not None:
@@ -217,7 +222,9 @@ class TrialRunner:
             predicted_path_xy_m=pred_path, release_xy_m=release_xy,
             time_to_grasp_s=(outcome.end_s - outcome.start_s) if result in (GRASPED, GRASPED_UNVERIFIED) else None,
             extra={"message": outcome.message, "final_object_position_m": final_pos,
-                   "unverified": [] if truth_src is not None else list(UNVERIFIED_FIELDS)})
+                   "unverified": [] if truth_src is not None else list(UNVERIFIED_FIELDS),
+                   "gripper_holding": bool(gripper.holding),
+                   "truth_held": None if held is None else bool(held.held)})
 
     def close(self) -> None:
         self.rig.close()

@@ -46,7 +46,7 @@ class FakeDriver(ArmDriver):
     def joint_state(self):
         return JointState(self.clock.t, np.zeros(7), np.zeros(7))
 
-    def _execute(self, trajectory):
+    def _execute(self, trajectory, on_state):
         raise NotImplementedError
 
     def wait(self, duration_s):

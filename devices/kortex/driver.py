@@ -51,7 +51,8 @@ from typing import Callable
 
 import numpy as np
 
-from devices.arm import ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, WristFrame
+from devices.arm import (ArmDriver, ExecutionResult, GripperState, JointState, JointTrajectory, StateCallback,
+                         WristFrame)
 from devices.driver_config import KortexOptions
 from devices.errors import ArmFault, ConnectionLost, DriverError, EmergencyStop
 from devices.kortex import units
@@ -341,9 +342,9 @@ class KortexDriver(ArmDriver):
         q = self._measured(fb, self._q_ref)
         self._q_ref = q
         v = units.degrees_per_s_to_radians([a.velocity for a in fb.actuators])
-        return JointState(self._clock() - self._t0, q, v)
+        return JointState(self._clock() - self._t0, q, v, [a.torque for a in fb.actuators])
 
-    def _execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+    def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:
         self._require_connected()
         start = self.joint_state()
         gap = np.abs(trajectory.positions_rad[0] - start.positions_rad)
@@ -378,7 +379,12 @@ class KortexDriver(ArmDriver):
                 err = float(np.max(np.abs(measured - q_cycles[k])))
                 max_err = max(max_err, err)
                 self._q_ref = measured
-                if err > self.options.abort_tracking_error_rad:
+                state = JointState(self._clock() - self._t0, measured,
+                                   units.degrees_per_s_to_radians([a.velocity for a in fb.actuators]),
+                                   [a.torque for a in fb.actuators])
+                # The execution monitor (every driver's) decides on each cycle's state; the driver's own tracking
+                # abort stays as a backstop for a monitor configured loosely.
+                if on_state(state, float(t_cycles[k])) is not None or err > self.options.abort_tracking_error_rad:
                     completed = False
                     self._set_joints(command, [a.position for a in fb.actuators], [0.0] * 7)
                     self._refresh(command)

@@ -34,7 +34,7 @@ def test_execute_is_the_interfaces_one_envelope_path(rig):
 
 def test_every_command_needs_a_connection(rig):
     traj = JointTrajectory(np.zeros(1), np.zeros((1, 7)), np.zeros((1, 7)), np.zeros((1, 7)))
-    calls = [rig.driver.joint_state, lambda: rig.driver._execute(traj), lambda: rig.driver.wait(0.1),
+    calls = [rig.driver.joint_state, lambda: rig.driver._execute(traj, lambda state, t_s: None), lambda: rig.driver.wait(0.1),
              rig.driver.open_gripper, rig.driver.close_gripper, rig.driver.gripper_state, rig.driver.wrist_frame]
     before = rig.sent()
     for call in calls:
@@ -90,7 +90,7 @@ def test_an_envelope_violation_sends_nothing_and_never_reaches_the_driver(rig, m
         q[:, 1] = np.linspace(start[1], 2.6, n)          # joint_2 past its 2.19 rad limit (with margin)
         traj = JointTrajectory(np.arange(n) * 0.05, q, np.zeros((n, 7)), np.zeros((n, 7)))
         called = []
-        monkeypatch.setattr(driver, "_execute", lambda t: called.append(t))
+        monkeypatch.setattr(driver, "_execute", lambda t, on_state: called.append(t))
         before = rig.sent()
         with pytest.raises(EnvelopeViolation) as err:
             driver.execute(traj)

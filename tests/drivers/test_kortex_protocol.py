@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from devices.arm import StopReason
 from devices.driver_config import KortexOptions
 from devices.errors import ArmFault, DriverError, DriverUnavailable, EmergencyStop
 from recovery.motion import MotionPlanner
@@ -134,8 +135,9 @@ def test_a_joint_that_cannot_follow_stops_the_motion_holding_where_it_is(kortex_
         start = driver.joint_state()
         traj = MotionPlanner(driver.robot).plan_from(start, start.positions_rad + np.array([0.6, 0, 0, 0, 0, 0, 0]))
         result = driver.execute(traj)
-        assert not result.completed
-        assert 0.1 < result.max_tracking_error_rad < 0.12
+        assert not result.completed and result.stop_reason == StopReason.DEVIATION   # the monitor's, every driver's
+        limit = driver.monitor_config.max_deviation_rad
+        assert limit < result.max_tracking_error_rad < limit + 0.01
         hold = rig.arm.refreshes()[-1]
         assert hold["velocities_deg_s"] == [0.0] * 7
         assert rig.arm.mode == fake_kortex.SINGLE_LEVEL_SERVOING
