@@ -1,6 +1,6 @@
 """Drop datasets: generate them from the simulator, open them, summarise them.
 
-    python -m perception.dataset generate --scenario scenarios/cube_30cm.yaml --count 1404 --seed 0 --out data/S
+    python -m perception.dataset generate --scenario scenarios/cube_30cm_ideal.yaml --count 1404 --seed 0 --out data/S
     python -m perception.dataset stats data/S --plot data/S_fig4.png
     python -m perception.dataset verify data/S
     python -m perception.dataset import-authors AUTHORS_ARCHIVE --out data/authors [--calibration calib.json]
