@@ -79,8 +79,41 @@ def _across(yaw: float, xy: np.ndarray) -> float:
     return float(abs(np.cos(yaw) * xy[1] - np.sin(yaw) * xy[0]) / r)
 
 
+DESCENT_MAX_DRIFT_M = 0.01
+"""Largest horizontal distance (m) of the grasp frame from the vertical through the grasp point while it descends to
+the object and lifts it. The IK answers of a chain are solved one from the other, but where the solver falls back to
+another seed they lie on different branches, and the joint motion between them sweeps the fingers around (or into
+the table next to) the object."""
+PATH_CHECK_STRIDE = 10
+"""Every this many samples of a planned descent or lift is checked for drift (1 ms samples)."""
+
+
+def check_vertical_path(ctx: RecoveryContext, q_from: np.ndarray, q_to: np.ndarray, xy: np.ndarray, what: str) -> None:
+    """Plan the motion from rest at `q_from` to `q_to` as the mover will (the envelope checks it) and check that the
+    grasp frame stays within `DESCENT_MAX_DRIFT_M` of the vertical through `xy`.
+
+    Raises:
+        IKFailed: "keep_out" when the planned motion leaves the envelope or drifts (the next candidate is tried).
+    """
+    from devices.errors import EnvelopeViolation
+
+    try:
+        trajectory = ctx.mover.planner.plan(q_from, q_to)
+        trajectory.check(ctx.driver.envelope)
+    except EnvelopeViolation as exc:
+        raise IKFailed("keep_out", f"the {what} from the chain's IK answers leaves the envelope ({exc})") from None
+    path = ctx.kinematics.frame_positions_m(trajectory.positions_rad[::PATH_CHECK_STRIDE],
+                                            ctx.driver.robot.grasp_frame)
+    drift = float(np.max(np.hypot(path[:, 0] - xy[0], path[:, 1] - xy[1])))
+    if drift > DESCENT_MAX_DRIFT_M:
+        raise IKFailed("keep_out", f"the {what} would carry the grasp frame {100 * drift:.1f} cm away from the "
+                                   f"vertical over the object (at most {100 * DESCENT_MAX_DRIFT_M:.0f} cm): its IK "
+                                   "answers lie on different branches")
+
+
 def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
-    """(yaw, tilt, z, q_pre, q_grasp, q_lift) for the least tilt, then the first yaw, with all three IK solutions.
+    """(yaw, tilt, z, q_pre, q_grasp, q_lift) for the least tilt, then the first yaw, with all three IK solutions
+    and a descent and lift that stay over the object inside the envelope (`check_vertical_path`).
 
     Top-down first, each yaw in the given order; then each of the scenario's tilts, the yaw whose closing axis lies
     more nearly across the direction from the base first (its lean then points farther away from the base).
@@ -96,8 +129,11 @@ def _solve_grasp_poses(ctx: RecoveryContext, xy: np.ndarray, yaws: list[float]):
 
     def solve(candidate, diagnose: bool):
         tilt, z, yaw = candidate
-        return ctx.kinematics.solve_grasp_chain(xy, (z + cfg.approach_height_m, z, z + cfg.lift_height_m), yaw, tilt,
-                                                q_now, diagnose)
+        chain = ctx.kinematics.solve_grasp_chain(xy, (z + cfg.approach_height_m, z, z + cfg.lift_height_m), yaw,
+                                                 tilt, q_now, diagnose)
+        check_vertical_path(ctx, chain[0], chain[1], xy, "descent")
+        check_vertical_path(ctx, chain[1], chain[2], xy, "lift")
+        return chain
 
     try:
         (tilt, z, yaw), (q_pre, q_grasp, q_lift) = first_solved(candidates, solve)

@@ -119,6 +119,10 @@ class Kinematics:
             qs.append(q)
         return qs
 
+    def frame_positions_m(self, qs, frame: str) -> np.ndarray:
+        """(N, 3) world positions of a frame over N configurations `qs` (N, 7) (m)."""
+        return self._kin.frame_positions_along(np.asarray(qs, dtype=float), [frame])[:, 0]
+
     def frame_xy_m(self, q, frame: str) -> np.ndarray:
         """(2,) world xy of a frame at joints `q` (m)."""
         return self._kin.frame_pose(np.asarray(q, dtype=float), frame)[:2, 3].copy()

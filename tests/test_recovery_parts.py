@@ -251,3 +251,30 @@ def test_a_drop_the_model_declines_is_searched_from_the_last_observed_point():
     assert pred.source == "last_observed_point" and pred.trajectory_px is None
     assert pred.fallback_reason.startswith("audio_too_short: ")
     np.testing.assert_allclose(pred.end_xy_m, obs.last_seen_xy_m, rtol=0, atol=1e-12)
+
+
+def test_a_grasp_chain_whose_descent_leaves_the_vertical_is_refused(gen3_kin):
+    """`check_vertical_path` plans the descent as the mover will: a straight chain over the object passes; a chain
+    whose grasp answer lies 5 cm aside (as answers on different IK branches sweep the fingers) is refused with a
+    keep_out IKFailed, so the next grasp candidate is tried (demo seed 1000120 swept a fingertip to 4 mm above the
+    table before)."""
+    from types import SimpleNamespace
+
+    from devices.envelope import SafetyEnvelope
+    from recovery.errors import IKFailed
+    from recovery.grasp import DESCENT_MAX_DRIFT_M, check_vertical_path
+    from recovery.motion import MotionPlanner
+
+    robot = gen3_kin.robot
+    envelope = SafetyEnvelope(robot)
+    ctx = SimpleNamespace(mover=SimpleNamespace(planner=MotionPlanner(robot, envelope)),
+                          driver=SimpleNamespace(envelope=envelope, robot=robot), kinematics=gen3_kin)
+    xy = np.array([0.45, 0.05])
+    z = grasp_height_m(robot, 0.015, 0.008)
+    q_pre, q_grasp, q_lift = gen3_kin.solve_grasp_chain(xy, (z + 0.08, z, z + 0.10), 0.3)
+    check_vertical_path(ctx, q_pre, q_grasp, xy, "descent")          # straight down: passes
+    check_vertical_path(ctx, q_grasp, q_lift, xy, "lift")
+    q_aside = gen3_kin.solve_grasp(np.array([xy[0], xy[1] + 0.05, z]), 0.3, current_q=q_grasp)
+    with pytest.raises(IKFailed, match="away from the vertical") as err:
+        check_vertical_path(ctx, q_pre, q_aside, xy, "descent")
+    assert err.value.reason == "keep_out" and DESCENT_MAX_DRIFT_M == 0.01
