@@ -372,7 +372,8 @@ def _identity(manifest: dict) -> dict:
     if isinstance(scenario, dict):
         scenario = {k: v for k, v in scenario.items() if k not in NON_DROP_SECTIONS}
     return {"format_version": manifest.get("format_version"), "scenario": scenario,
-            "base_seed": manifest.get("base_seed"), "generation": manifest.get("generation")}
+            "base_seed": manifest.get("base_seed"), "generation": manifest.get("generation"),
+            "lockbox": manifest.get("lockbox")}
 
 
 def _differences(old: dict, new: dict) -> list[str]:
@@ -388,6 +389,9 @@ def _differences(old: dict, new: dict) -> list[str]:
         out.append(f"scenario {name_a!r} vs {name_b!r} (sections differing: {', '.join(keys)})")
     if old["generation"] != new["generation"]:
         out.append("generation settings (tracker, exclusion, audio or peak-picker settings)")
+    if old["lockbox"] != new["lockbox"]:
+        out.append(f"lockbox marker {old['lockbox']!r} vs {new['lockbox']!r} (a lockbox is made and resumed only by "
+                   f"`python -m perception.lockbox generate`)")
     return out
 
 
@@ -425,7 +429,9 @@ class _Lock:
             self.fd = None
 
 
-def _command_line(scenario_arg: str, count: int, seed: int, out: Path) -> str:
+def _command_line(scenario_arg: str, count: int, seed: int, out: Path, lockbox: dict | None = None) -> str:
+    if lockbox is not None:
+        return f"python -m perception.lockbox generate {lockbox['name']} --out {out}"
     return (f"python -m perception.dataset generate --scenario {scenario_arg} --count {count} --seed {seed} "
             f"--out {out}")
 
@@ -448,9 +454,10 @@ def _check_new_dataset_folder(out: Path) -> None:
 
 
 def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: GenerationOptions,
-                   scenario_arg: str, log=print, calibrate=None) -> dict:
+                   scenario_arg: str, log=print, calibrate=None, lockbox: dict | None = None) -> dict:
     """Create or check the output folder and its manifest; returns the manifest (calibrating a new dataset with
-    `calibrate(scenario)`, default `calibrate_dataset`: `demo.record` passes its rig's own calibration).
+    `calibrate(scenario)`, default `calibrate_dataset`: `demo.record` passes its rig's own calibration). `lockbox`:
+    the marker `perception.lockbox` stores under the manifest's "lockbox" key (part of the dataset's identity).
 
     Raises:
         GenerationConflict: the folder holds another dataset (other scenario, base seed, settings or format), or a
@@ -459,7 +466,7 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
     out.mkdir(parents=True, exist_ok=True)
     manifest_path = out / MANIFEST_NAME
     new_identity = {"format_version": FORMAT_VERSION, "scenario": scenario.to_dict(), "base_seed": int(base_seed),
-                    "generation": options.to_dict()}
+                    "generation": options.to_dict(), "lockbox": lockbox}
     # Round-trip through JSON so tuples/lists compare as the stored manifest does.
     new_identity = json.loads(json.dumps(new_identity))
     if manifest_path.exists():
@@ -498,7 +505,7 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
                     f"test and val drops may move into train); the number is reported when generation completes")
             manifest["count"] = int(count)
             manifest["state"] = "in_progress"
-            manifest["command"] = _command_line(scenario_arg, count, base_seed, out)
+            manifest["command"] = _command_line(scenario_arg, count, base_seed, out, lockbox)
             manifest.pop("normalizer", None)
             (out / SPLIT_NAME).unlink(missing_ok=True)
             atomic_write_json(manifest_path, manifest)
@@ -516,12 +523,13 @@ def prepare_folder(out: Path, scenario, count: int, base_seed: int, options: Gen
         "created_utc": _utc_now(),
         "software": software_info(),
         "code_fingerprint": code_fingerprint(),
-        "command": _command_line(scenario_arg, count, base_seed, out),
+        "command": _command_line(scenario_arg, count, base_seed, out, lockbox),
         "scenario_name": scenario.name,
         "scenario": new_identity["scenario"],
         "base_seed": int(base_seed),
         "count": int(count),
         "generation": new_identity["generation"],
+        **({"lockbox": new_identity["lockbox"]} if lockbox is not None else {}),
         **cal,
     }
     atomic_write_json(manifest_path, manifest)
@@ -588,7 +596,7 @@ class _StopOnSigint:
 
 def generate(scenario_arg, count: int, base_seed: int, out, workers: int | None = None, *, progress: bool = True,
              stop_after: int | None = None, max_errors: int = 20, options: GenerationOptions | None = None,
-             log=None, in_process: bool = False) -> GenerationResult:
+             log=None, in_process: bool = False, lockbox: dict | None = None) -> GenerationResult:
     """Generate (or resume) a dataset of `count` accepted drops in folder `out`. See the module docstring.
 
     Args:
@@ -602,6 +610,7 @@ def generate(scenario_arg, count: int, base_seed: int, out, workers: int | None 
     from a script under `if __name__ == "__main__":` (the CLI and the benchmark do).
         stop_after: stop (as if interrupted) after this many seeds were processed by this call (tests, benchmarks).
         max_errors: abort after this many seeds raised inside the simulation in this call.
+        lockbox: a lockbox marker for the manifest (`perception.lockbox` only; None for every other dataset).
 
     Raises:
         GenerationConflict: the folder holds another dataset. GenerationInterrupted: Ctrl-C or `stop_after`.
@@ -631,7 +640,8 @@ def generate(scenario_arg, count: int, base_seed: int, out, workers: int | None 
         with _Lock(out) as lock:
             try:
                 remove_temp_files(out)  # e.g. a killed first manifest write
-                manifest = prepare_folder(out, scenario, count, base_seed, options, str(scenario_arg), log)
+                manifest = prepare_folder(out, scenario, count, base_seed, options, str(scenario_arg), log,
+                                          lockbox=lockbox)
             except GenerationConflict:
                 lock.remove_if_new = True           # a refused folder keeps no lock file of ours
                 raise

@@ -33,9 +33,12 @@ model's prediction, wrist px at the release pose), `errors_<model>.png` (a histo
 errors) and, with a multimodal checkpoint, `paired_<model>.png` (each other model's per-drop error against the
 multimodal model's: the pairs behind the t-test).
 
-Exit status: 0 done; 2 bad input (a missing or foreign dataset or checkpoint folder, no checkpoint, a corrupt or
-unknown checkpoint, an unknown split or model, a model that cannot predict on this dataset, an unwritable output),
-one line on stderr.
+A lockbox folder (its manifest has the `lockbox` marker) is refused: it is scored once, by `python -m
+perception.lockbox score` (docs/results.md, Lockboxes).
+
+Exit status: 0 done; 2 bad input (a missing or foreign dataset or checkpoint folder, a lockbox, no checkpoint, a
+corrupt or unknown checkpoint, an unknown split or model, a model that cannot predict on this dataset, an unwritable
+output), one line on stderr.
 """
 from __future__ import annotations
 
@@ -377,6 +380,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.chunk < 1:
             raise EvaluationError(f"--chunk must be at least 1, got {args.chunk}")
         ds = ObservationDataset(args.data, split=None if args.split == "all" else args.split)
+        from perception.lockbox import refusal
+
+        why_not = refusal(ds.drops.manifest, args.data)
+        if why_not:
+            raise EvaluationError(why_not)
         if len(ds) == 0:
             raise EvaluationError(f"{args.data}: the {args.split} split holds no drops")
         view_h, half = scoring_settings(ds, args.view_height)
