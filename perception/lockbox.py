@@ -13,8 +13,9 @@ hyper-parameter, no preset. The rule (docs/results.md, "Lockboxes") is enforced 
   holds is not generated again (an interrupted generation resumes: nothing is recorded before it completes).
 - `perception.evaluate` refuses a folder with the marker (`refusal`); only `score` scores it.
 - `score` refuses without `--final` (the acknowledgement that the checkpoints are the models to be compared, trained
-  and chosen), refuses a set whose digests differ from the recorded ones (a regenerated, extended or edited set) or
-  whose marker names another lockbox, and refuses a second scoring: the registry records when, with which checkpoint
+  and chosen), refuses a set whose digests differ from the recorded ones (a regenerated, extended or edited set),
+  whose marker names another lockbox, or whose scenario's `sensors:` section has changed since (the preset was not
+  final), and refuses a second scoring: the registry records when, with which checkpoint
   files (sha256) and code commit, and the result; the folder gets `lockbox_scored.json` too. An attempt that started
   but did not finish (a crash, Ctrl-C: no figure was printed) may be repeated with the very same checkpoint files only.
 
@@ -285,6 +286,7 @@ def check_scorable(name: str, data, registry: Path = REGISTRY_PATH, specs: dict 
     marker = marker_of(manifest)
     if not isinstance(marker, dict) or marker.get("name") != name:
         raise LockboxError(f"{folder}: not the lockbox {name!r} (its manifest's lockbox marker is {marker!r})")
+    _check_sensors_unchanged(spec_of(name, specs), manifest, folder)
     if (folder / SCORED_FILE).exists():
         raise LockboxError(f"{folder}: holds {SCORED_FILE}: this lockbox was scored already")
     try:
@@ -298,6 +300,20 @@ def check_scorable(name: str, data, registry: Path = REGISTRY_PATH, specs: dict 
         raise LockboxError(f"{folder}: its content digest {digests['content_sha256'][:16]}... differs from the "
                            f"recorded {gen['content_sha256'][:16]}... (a drop file or the split changed); refused")
     return entry, folder
+
+
+def _check_sensors_unchanged(spec: LockboxSpec, manifest: dict, folder: Path) -> None:
+    """Refuse a lockbox whose scenario's `sensors:` section (the preset and its ranges) is no longer the one its
+    drops were simulated with: its figures would describe another simulator than the models are shipped for."""
+    from sim.scenario import load_scenario
+
+    now = json.loads(json.dumps(load_scenario(spec.scenario).to_dict().get("sensors")))
+    then = manifest.get("scenario", {}).get("sensors")
+    if now != then:
+        keys = sorted(k for k in set(now or {}) | set(then or {}) if (now or {}).get(k) != (then or {}).get(k))
+        raise LockboxError(f"{folder}: scenario {spec.scenario!r}'s sensors section changed since lockbox "
+                           f"{spec.name!r} was generated (differing: {', '.join(keys) or 'the section'}); a lockbox is "
+                           f"generated with the final preset, so this one measures another simulator: refused")
 
 
 def score_lockbox(name: str, checkpoints, report, markdown=None, data=None, final: bool = False, *,

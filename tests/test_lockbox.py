@@ -181,6 +181,18 @@ def test_another_lockbox_folder_and_unknown_names(fresh, ckpts, tmp_path, capsys
     assert rc == 2 and len(err) == 1 and "no lockbox 'nope'; lockboxes: tiny, other" in err[0]
 
 
+def test_a_changed_sensors_section_is_refused(fresh, ckpts, tmp_path, capsys):
+    folder, registry = fresh
+    # the same lockbox, its scenario now the realistic cube_30cm: the drops were simulated with other sensors
+    specs = {"tiny": lockbox.LockboxSpec("tiny", "cube_30cm", "tests", 3, preset="ideal")}
+    argv = ["score", "tiny", "--data", str(folder), "--checkpoints", str(ckpts), "--report",
+            str(tmp_path / "r.json"), "--final", "--quiet"]
+    rc = lockbox.main(argv, registry=registry, specs=specs)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "sensors section changed" in err[0] and "preset" in err[0]
+    assert json.loads(registry.read_text())["lockboxes"]["tiny"]["scored"] is None
+
+
 def test_the_preset_must_be_the_specs(tmp_path, capsys):
     specs = {"real": lockbox.LockboxSpec("real", "cube_30cm_ideal", "tests", 3)}     # needs realistic
     rc = lockbox.main(["generate", "real", "--out", str(tmp_path / "real"), "--quiet"],
