@@ -198,7 +198,7 @@ def generate_lockbox(name: str, out=None, workers: int | None = None, *, registr
         datagen.generate.GenerationConflict, GenerationInterrupted, DatasetError, SimError, CalibrationError: as
             `perception.dataset generate`.
     """
-    from datagen.generate import generate          # the simulator: only for this command
+    from datagen.generate import generate  # the simulator: only for this command
     from rig.seeds import block
     from sim.scenario import load_scenario
 
@@ -247,9 +247,9 @@ def file_sha256(path: Path) -> str:
 def _git_commit() -> dict:
     try:
         head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=5)
+                              timeout=5, check=False)
         dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5)
+                               capture_output=True, text=True, timeout=5, check=False)
     except (OSError, subprocess.SubprocessError):
         return {}
     if head.returncode != 0:

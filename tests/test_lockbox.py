@@ -10,12 +10,11 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
-from pathlib import Path
 
 import pytest
 
 from perception import evaluate, lockbox
-from perception.data.format import DROPS_DIR, MANIFEST_NAME, DROP_KEYS, read_drop_file, write_drop_file
+from perception.data.format import DROP_KEYS, DROPS_DIR, MANIFEST_NAME, read_drop_file, write_drop_file
 from perception.learning.checkpoint import save_checkpoint
 from perception.models.b1 import B1
 
@@ -159,7 +158,7 @@ def test_a_tampered_manifest_is_refused(fresh, ckpts, tmp_path, capsys):
 
 def test_a_drop_rewritten_with_a_valid_checksum_is_refused(fresh, ckpts, tmp_path, capsys):
     folder, registry = fresh
-    path = sorted((folder / DROPS_DIR).glob("drop_*.npz"))[0]
+    path = min((folder / DROPS_DIR).glob("drop_*.npz"))
     data = read_drop_file(path)
     data["end_xy_m"] = data["end_xy_m"] + 0.01          # a moved truth, checksum recomputed by the writer
     write_drop_file(path, {k: data[k] for k in DROP_KEYS})
