@@ -431,6 +431,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             models = load_models(find_checkpoints(args.checkpoints), args.models)
         ds = ObservationDataset(args.data, None)
+        from perception.lockbox import refuse_lockbox
+
+        refuse_lockbox(ds, args.data, FineTuneError)
         if len(ds) < args.folds:
             raise FineTuneError(f"--data {args.data}: {len(ds)} drops cannot make {args.folds} folds")
         train_only = tuple(part for part in args.train_only.split(",") if part)
@@ -447,6 +450,7 @@ def main(argv: list[str] | None = None) -> int:
         heldout = fold_heldout_xy = None
         if args.heldout is not None:
             heldout = ObservationDataset(args.heldout, None)
+            refuse_lockbox(heldout, args.heldout, FineTuneError)
             shared = sorted(set(int(x) for x in heldout.seeds) & set(int(x) for x in ds.seeds))
             if shared:
                 raise FineTuneError(f"--heldout {args.heldout}: {len(shared)} of its drop seeds are also in --data "

@@ -172,6 +172,17 @@ def refusal(manifest: dict, folder) -> str | None:
             f"score {name} --checkpoints DIR --report R.json --final` (docs/results.md, Lockboxes)")
 
 
+def refuse_lockbox(dataset, what: str, error=None) -> None:
+    """Raise `error` (default DatasetError) with `refusal`'s message when `dataset` (an ObservationDataset or a
+    DropDataset) is a lockbox: every reader but `score` calls this before it looks at a drop."""
+    drops = getattr(dataset, "drops", dataset)
+    why_not = refusal(drops.manifest, what)
+    if why_not:
+        if error is None:
+            from perception.data.format import DatasetError as error
+        raise error(why_not)
+
+
 # --- generate -------------------------------------------------------------------------------------------------------
 def _utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")

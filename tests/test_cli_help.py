@@ -12,10 +12,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CLIS = ["demo.run", "demo.record", "demo.calibrate", "sim.drop", "sim.drop_stats", "perception.dataset",
         "perception.train", "perception.evaluate", "perception.finetune", "perception.ensemble",
-        "perception.models.b6", "perception.robustness"]
+        "perception.models.b6", "perception.robustness", "perception.lockbox"]
 SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": [],
-               "demo.calibrate": ["sync", "hand-eye"]}
-BENCHES = ["sim_throughput", "dataset_throughput", "inference", "training", "episode", "soak", "cli_help"]
+               "demo.calibrate": ["sync", "hand-eye"], "perception.lockbox": ["status", "generate", "score"]}
+BENCHES = ["sim_throughput", "dataset_throughput", "inference", "training", "episode", "soak", "cli_help",
+           "torque_residual", "self_collision"]
 HEAVY = ("torch", "pybullet", "pinocchio", "numba", "sklearn", "scipy.signal", "matplotlib", "cv2")
 
 _PROBE = '''

@@ -96,6 +96,23 @@ def test_evaluate_refuses_a_lockbox(made, ckpts, tmp_path, capsys):
     assert not (tmp_path / "r.json").exists()
 
 
+def test_robustness_and_finetune_refuse_a_lockbox(made, ckpts, tmp_path, capsys):
+    """Every reader but `score` refuses a lockbox (evaluate above; training is checked in its own tests)."""
+    from perception import finetune
+    from perception.robustness.__main__ import main as robustness_main
+
+    folder, _ = made
+    runs = (lambda: robustness_main(["--data", str(folder), "--checkpoints", str(ckpts), "--report",
+                                     str(tmp_path / "r.json"), "--quiet"]),
+            lambda: finetune.main(["--data", str(folder), "--checkpoints", str(ckpts), "--folds", "2", "--report",
+                                   str(tmp_path / "f.json")]))
+    for run in runs:
+        rc = run()
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "lockbox 'tiny'" in err[0], err
+    assert not (tmp_path / "r.json").exists() and not (tmp_path / "f.json").exists()
+
+
 def test_score_once(fresh, ckpts, tmp_path, capsys):
     folder, registry = fresh
     # without --final: refused, nothing recorded

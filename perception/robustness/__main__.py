@@ -98,17 +98,20 @@ def main(argv: list[str] | None = None) -> int:
     from perception.errors import PerceptionError
     from perception.evaluate import find_checkpoints, load_models, scoring_settings
     from perception.robustness.evaluation import DatasetRun, markdown_report, run_all
+    from perception.lockbox import refuse_lockbox
     from perception.robustness.perturbations import CONDITIONS
     from rig.files import atomic_output
 
     try:
         names = ["clean"] + [c for c in CONDITION_NAMES if c in selected and c != "clean"]
         ds = ObservationDataset(args.data)
+        refuse_lockbox(ds, args.data)
         if len(ds) == 0:
             raise DatasetError(f"--data {args.data}: the dataset holds no drops")
         runs = [DatasetRun(ds, [CONDITIONS[c] for c in names], None, args.count)]
         for name, folder in shifts:
             sds = ObservationDataset(folder)
+            refuse_lockbox(sds, folder)
             if len(sds) == 0:
                 raise DatasetError(f"--shift {name}: {folder} holds no drops")
             runs.append(DatasetRun(sds, [CONDITIONS["clean"]], name, args.count))
