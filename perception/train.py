@@ -3,6 +3,15 @@
     python -m perception.train --data data/S --model multimodal --out checkpoints/multimodal.pt
     python -m perception.train --data data/S --model multimodal --config paper --out paper.pt   # an accelerator job
     python -m perception.train --data data/S --model b6 --out checkpoints/b6.pt
+    python -m perception.train --data data/S --model multimodal --augment --modality-dropout 0.2 --quality-inputs \
+        --out out/robust.pt                                     # trained for noisy audio and cut tracks
+
+Robust training (networks; all off by default, as the shipped checkpoints were trained): `--augment` trains on K
+cached perturbed variants per drop (noise 10-60 dB below the impact peak, dead channels, gain/phase mismatch, lost
+frames, track noise, cut tracks: perception.learning.augment); `--modality-dropout P` hides the audio inputs of a
+fraction P of the training examples; `--quality-inputs` (multimodal) feeds the clip SNR, dead-channel count and
+track-cut flag to the fusion layer (perception.models.quality). The recipe (augmentation, dropout) is stored in the
+checkpoint's training record, the quality inputs in its state.
 
 Models: multimodal (configurations `default`, `paper`), b2, b3, b4, b5 (networks, trained here), b6 (gradient
 boosting, `perception.models.b6.fit`); b1 needs no training. The networks use our recipe by default (Adam, lr 1e-3,
@@ -29,7 +38,8 @@ def _error(msg: str) -> int:
 
 
 def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log_csv: Path | None,
-                  progress: bool = True, log=print, ensemble: int = 1, end_weight: float | None = None):
+                  progress: bool = True, log=print, ensemble: int = 1, end_weight: float | None = None,
+                  quality: bool = False):
     """Train network `name` on `data_dir`'s train split (val for the best epoch); write and return the checkpoint.
 
     With `ensemble` K > 1, K copies are trained with seeds seed, seed + 1, ... (logs NAME.csv, NAME.s1.csv, ...)
@@ -60,12 +70,12 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
         r = dataclasses.replace(recipe, seed=recipe.seed + k)
         torch.manual_seed(r.seed)
         model = MODELS[name](config=config, ref_xy=reference_point(observed, train_ds.calibration),
-                             normalizer=normalizer)
+                             normalizer=normalizer, quality=quality)
         if end_weight is not None:
             model.end_weight = float(end_weight)
         if train is None:
             log(f"{model.describe()}: {len(train_ds)} train / {len(val_ds)} val drops of {data_dir}")
-            train = TrainData.load(train_ds, model, progress)
+            train = TrainData.load(train_ds, model, progress, augment=recipe.augment_config())
             val = TrainData.load(val_ds, model, progress)
         csv_k = log_csv if (log_csv is None or k == 0) else log_csv.with_suffix(f".s{k}.csv")
         result = fit(model, train, val, r, progress=progress, log_csv=csv_k, log=log)
@@ -101,6 +111,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ensemble", type=int, default=1, help="networks: train this many seeds and average them")
     p.add_argument("--end-weight", type=float, default=None,
                    help="networks (default configuration): the end point's weight in the loss (default 10)")
+    p.add_argument("--augment", action="store_true",
+                   help="networks: train on cached perturbed variants of every drop (default: off)")
+    p.add_argument("--augment-variants", type=int, default=4, help="with --augment: variants per drop (default 4)")
+    p.add_argument("--augment-seed", type=int, default=0, help="with --augment: the variants' seed (default 0)")
+    p.add_argument("--modality-dropout", type=float, default=0.0,
+                   help="multimodal, b5: probability that a training example's audio inputs are hidden (default 0)")
+    p.add_argument("--quality-inputs", action="store_true",
+                   help="multimodal (default configuration): read the clip SNR, dead channels and track-cut flag "
+                        "(default: off)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -124,6 +143,18 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--ensemble must be at least 1 (and 1 for b6), got {args.ensemble}")
     if args.end_weight is not None and not (args.end_weight > 0 and args.end_weight < 1e6):
         return _error(f"--end-weight must be a positive number, got {args.end_weight}")
+    robust = args.augment or args.modality_dropout != 0 or args.quality_inputs
+    if robust and args.model == "b6":
+        return _error("--augment, --modality-dropout and --quality-inputs are options of the networks, not b6")
+    if args.augment_variants < 1:
+        return _error(f"--augment-variants must be at least 1, got {args.augment_variants}")
+    if not (0.0 <= args.modality_dropout < 1.0):
+        return _error(f"--modality-dropout must be a probability in [0, 1), got {args.modality_dropout}")
+    if args.modality_dropout > 0 and args.model not in ("multimodal", "b5"):
+        return _error(f"--modality-dropout needs a model that reads audio and the track (multimodal, b5), "
+                      f"not {args.model}")
+    if args.quality_inputs and (args.model != "multimodal" or args.config != "default"):
+        return _error("--quality-inputs exists for --model multimodal with --config default only")
     if args.threads is not None and args.threads < 1:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():
@@ -148,6 +179,12 @@ def main(argv: list[str] | None = None) -> int:
     recipe = Recipe.paper(args.seed) if (args.recipe == "paper" or args.config == "paper") else Recipe(seed=args.seed)
     if args.epochs is not None:
         recipe = dataclasses.replace(recipe, epochs=args.epochs)
+    if args.augment:
+        from perception.learning.augment import AugmentConfig
+
+        recipe = dataclasses.replace(recipe, augment=AugmentConfig(variants=args.augment_variants,
+                                                                   seed=args.augment_seed).to_dict())
+    recipe = dataclasses.replace(recipe, modality_dropout=float(args.modality_dropout))
     log_csv = args.log if args.log is not None else args.out.with_suffix(".csv")
     t0 = time.perf_counter()
     try:
@@ -164,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {args.out}")
         else:
             train_network(args.data, args.model, args.config, args.out, recipe, log_csv,
-                          progress=not args.no_progress, ensemble=args.ensemble, end_weight=args.end_weight)
+                          progress=not args.no_progress, ensemble=args.ensemble, end_weight=args.end_weight,
+                          quality=args.quality_inputs)
     except (DatasetError, PerceptionError) as exc:
         return _error(str(exc))
     except OSError as exc:

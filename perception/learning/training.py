@@ -30,6 +30,10 @@ class Recipe:
         weight_decay: Adam's L2 penalty. grad_clip: gradient-norm clip (0: none). seed: torch and shuffling seed.
         momentum: Adam's first-moment decay (beta1), which the paper calls its momentum: 0.9 for training, 0 for
             fine-tuning (then each step follows the batch's own gradient, scaled by Adam's running second moment).
+        augment: `perception.learning.augment.AugmentConfig.to_dict()`, or None (no augmentation): each training
+            example draws, per epoch, the clean drop or one of its K cached perturbed variants.
+        modality_dropout: probability per training example and step that its audio-derived inputs are replaced by
+            their encoding of a missing recording (`NetworkModel.without_audio`); 0: none.
     """
 
     epochs: int = 30
@@ -41,6 +45,22 @@ class Recipe:
     grad_clip: float = 5.0
     seed: int = 0
     momentum: float = 0.9
+    augment: dict | None = None
+    modality_dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.modality_dropout, (int, float)) and 0.0 <= self.modality_dropout < 1.0):
+            raise ValueError(f"modality_dropout must be a probability in [0, 1), got {self.modality_dropout!r}")
+        if self.augment is not None:
+            from perception.learning.augment import AugmentConfig
+
+            AugmentConfig.from_dict(self.augment)          # checked here, with its message
+
+    def augment_config(self):
+        """The `AugmentConfig`, or None."""
+        from perception.learning.augment import AugmentConfig
+
+        return None if self.augment is None else AugmentConfig.from_dict(self.augment)
 
     @classmethod
     def paper(cls, seed: int = 0) -> "Recipe":
@@ -51,6 +71,7 @@ class Recipe:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["milestones"] = list(self.milestones)
+        d["augment"] = None if self.augment is None else dict(self.augment)
         return d
 
 
@@ -62,6 +83,10 @@ class TrainData:
         audio: (n, ...) float16 audio features, or None for track-only models.
         observed_px: (n, 65, 2). complete_px: (n, 135, 2) truth. end_xy_m: (n, 2) truth.
         calibration: the split's calibration. seeds: (n,) drop seeds.
+        localisation: (n, F) raw localisation features or None; localisation_names their names.
+        audio_quality: (n, 2) `perception.models.quality.audio_quality` rows, for models with quality inputs.
+        variants: the K augmented versions (`perception.learning.augment.Variants`) or None;
+            variant_localisation: (n, K, F) their raw localisation features.
     """
 
     audio: np.ndarray | None
@@ -72,9 +97,15 @@ class TrainData:
     seeds: np.ndarray
     localisation: np.ndarray | None = None
     localisation_names: list | None = None
+    audio_quality: np.ndarray | None = None
+    variants: object | None = None
+    variant_localisation: np.ndarray | None = None
 
     @classmethod
-    def load(cls, ds: ObservationDataset, model: NetworkModel, progress: bool = True) -> "TrainData":
+    def load(cls, ds: ObservationDataset, model: NetworkModel, progress: bool = True,
+             augment=None) -> "TrainData":
+        """The arrays of split `ds` for `model`; with `augment` (an `AugmentConfig`), also its K variants per drop
+        (computed once, cached in the dataset's features folder)."""
         audio = None
         if model.feature_name is not None:
             audio = cached_features(ds, model.feature_name, model.feature_config(), model.audio_feature,
@@ -85,8 +116,27 @@ class TrainData:
 
             impacts = b6.dataset_impacts(ds, model.localisation.config.localiser, progress=progress)
             loc, names, *_ = b6.design_matrix(impacts, ds.observed_px(), ds.calibration, model.localisation.config)
+        quality = None
+        if model.quality:
+            from perception.models.quality import audio_quality
+
+            quality = cached_features(ds, "audio_quality", {"version": 1},
+                                      lambda obs: audio_quality(obs.audio, obs.sample_rate), progress=progress,
+                                      code="perception.models.quality")
+        variants = vloc = None
+        if augment is not None:
+            from perception.learning.augment import dataset_variants
+
+            variants = dataset_variants(ds, model, augment, progress=progress)
+            if model.localisation is not None and len(variants.observed_px):
+                from perception.models import b6
+
+                n, k = variants.observed_px.shape[:2]
+                vloc = b6.design_matrix(variants.impacts.reshape((n * k,) + variants.impacts.shape[2:]),
+                                        variants.observed_px.reshape(n * k, -1, 2), ds.calibration,
+                                        model.localisation.config)[0].reshape(n, k, -1)
         return cls(audio, ds.observed_px(), ds.complete_px(), ds.end_xy_m(), ds.calibration,
-                   np.asarray(ds.seeds), loc, names)
+                   np.asarray(ds.seeds), loc, names, quality, variants, vloc)
 
     def __len__(self) -> int:
         return len(self.observed_px)
@@ -94,10 +144,41 @@ class TrainData:
     def subset(self, index: np.ndarray) -> "TrainData":
         return TrainData(None if self.audio is None else self.audio[index], self.observed_px[index],
                          self.complete_px[index], self.end_xy_m[index], self.calibration, self.seeds[index],
-                         None if self.localisation is None else self.localisation[index], self.localisation_names)
+                         None if self.localisation is None else self.localisation[index], self.localisation_names,
+                         None if self.audio_quality is None else self.audio_quality[index],
+                         None if self.variants is None else self.variants.subset(index),
+                         None if self.variant_localisation is None else self.variant_localisation[index])
 
     def localisation_rows(self, index) -> np.ndarray | None:
         return None if self.localisation is None else self.localisation[index]
+
+    def quality_rows(self, index) -> np.ndarray | None:
+        return None if self.audio_quality is None else self.audio_quality[index]
+
+    def batch(self, idx: np.ndarray, version: np.ndarray | None = None) -> tuple:
+        """(audio, observed_px, localisation, audio_quality) of examples `idx`, each in its `version` (0: the
+        clean drop, k >= 1: its variant k; None: all clean)."""
+        audio = None if self.audio is None else self.audio[idx]
+        obs = self.observed_px[idx]
+        loc = self.localisation_rows(idx)
+        q = self.quality_rows(idx)
+        if version is None or self.variants is None or not np.any(version > 0):
+            return audio, obs, loc, q
+        v = self.variants
+        aug = np.flatnonzero(version > 0)
+        rows, ks = idx[aug], version[aug] - 1
+        obs = obs.copy()
+        obs[aug] = v.observed_px[rows, ks]
+        if audio is not None:
+            audio = audio.copy()
+            audio[aug] = v.audio[rows, ks]
+        if loc is not None:
+            loc = loc.copy()
+            loc[aug] = self.variant_localisation[rows, ks]
+        if q is not None:
+            q = q.copy()
+            q[aug] = v.audio_quality[rows, ks]
+        return audio, obs, loc, q
 
 
 @dataclass
@@ -121,7 +202,8 @@ def end_errors_cm(model: NetworkModel, data: TrainData, batch_size: int = 64) ->
     for i in range(0, len(data), batch_size):
         sl = slice(i, i + batch_size)
         audio = None if data.audio is None else data.audio[sl]
-        out = model.forward_arrays(audio, data.observed_px[sl], data.calibration, data.localisation_rows(sl))
+        out = model.forward_arrays(audio, data.observed_px[sl], data.calibration, data.localisation_rows(sl),
+                                   data.quality_rows(sl))
         ends.append(model.decode(out, data.observed_px[sl], data.calibration)[1])
     if not ends:
         return np.zeros(0)
@@ -145,6 +227,15 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(recipe.milestones),
                                                  gamma=1.0 / recipe.gamma_divisor)
     targets = model.targets(train.complete_px, train.end_xy_m, train.observed_px, train.calibration)
+    variant_targets = None
+    if train.variants is not None and len(train):
+        # The post-point targets are relative to the last observed point, which a cut or a noisy track moves.
+        n, k = train.variants.observed_px.shape[:2]
+        variant_targets = model.targets(np.repeat(train.complete_px, k, axis=0), np.repeat(train.end_xy_m, k, axis=0),
+                                        train.variants.observed_px.reshape(n * k, -1, 2), train.calibration
+                                        ).reshape((n, k) + tuple(targets.shape[1:]))
+    if recipe.modality_dropout > 0 and not (model.audio_kind and model.takes_track):
+        raise ValueError(f"modality dropout needs a model that reads both audio and the track, not {model.name!r}")
     result = FitResult()
     best_state = copy.deepcopy(net.state_dict())
     t_start = time.perf_counter()
@@ -171,10 +262,19 @@ def fit(model: NetworkModel, train: TrainData, val: TrainData | None, recipe: Re
                 idx = order[i:i + recipe.batch_size]
                 if len(idx) < 2 and len(order) > 1:      # BatchNorm needs two samples; the last stray one waits
                     continue
-                audio = None if train.audio is None else train.audio[idx]
-                out = net(*model.make_inputs(audio, train.observed_px[idx], train.calibration,
-                                             train.localisation_rows(idx)))
-                loss = model.loss(out, targets[idx])
+                version = None
+                if variant_targets is not None:
+                    version = rng.integers(0, train.variants.k + 1, len(idx))     # 0: clean, k: variant k
+                audio, obs, loc, q = train.batch(idx, version)
+                if recipe.modality_dropout > 0:
+                    audio, loc, q = model.without_audio(rng.random(len(idx)) < recipe.modality_dropout, audio, loc, q)
+                target = targets[idx]
+                if version is not None and np.any(version > 0):
+                    target = target.clone()
+                    aug = np.flatnonzero(version > 0)
+                    target[aug] = variant_targets[idx[aug], version[aug] - 1]
+                out = net(*model.make_inputs(audio, obs, train.calibration, loc, q))
+                loss = model.loss(out, target)
                 opt.zero_grad()
                 loss.backward()
                 if recipe.grad_clip > 0:

@@ -31,31 +31,37 @@ class MultimodalNet(nn.Module):
     The audio encoder reads GCC-PHAT frames and their steered response (where each impact came from, and when); the
     trajectory encoder reads the observed track on the table plane; with `n_localisation`, a third branch reads the
     classical per-impact localisation features (bearings, triangulation with the track line, timing, levels); their
-    summaries are fused by an MLP into one context, and a per-step decoder
+    summaries (and, with `n_quality`, the sensor-quality inputs of `perception.models.quality`: clip SNR, dead
+    channels, track cut) are fused by an MLP into one context, and a per-step decoder
     turns the context and a learned embedding of each of the 70 unseen steps into that step's position. The 65
     observed points complete the 135-point trajectory as they were observed.
     """
 
     def __init__(self, n_lags: int, n_srp: int = 0, track_features: int = 7, width: int = 96, fusion: int = 256,
-                 dropout: float = 0.1, n_localisation: int = 0):
+                 dropout: float = 0.1, n_localisation: int = 0, n_quality: int = 0):
         super().__init__()
         self.audio = GccAudioEncoder(n_lags, n_srp, width=width, dropout=dropout)
         self.track = TrackEncoder(track_features)
+        self.n_quality = n_quality
         self.localisation = None
         extra = 0
         if n_localisation:
             extra = 128
             self.localisation = nn.Sequential(nn.Linear(n_localisation, 128), nn.ReLU(), nn.Dropout(dropout),
                                               nn.Linear(128, extra), nn.ReLU())
-        self.fusion = nn.Sequential(nn.Linear(self.audio.out_dim + self.track.out_dim + extra, fusion), nn.ReLU(),
+        self.fusion = nn.Sequential(nn.Linear(self.audio.out_dim + self.track.out_dim + extra + n_quality, fusion),
+                                    nn.ReLU(),
                                     nn.Dropout(dropout), nn.Linear(fusion, fusion), nn.ReLU())
         self.decoder = StepDecoder(fusion, POST, dropout=dropout)
 
-    def forward(self, audio: torch.Tensor, track: torch.Tensor, localisation: torch.Tensor | None = None):
+    def forward(self, audio: torch.Tensor, track: torch.Tensor, localisation: torch.Tensor | None = None,
+                quality: torch.Tensor | None = None):
         _, a = self.audio(audio)
         parts = [a, self.track(track)]
         if self.localisation is not None:
             parts.append(self.localisation(localisation))
+        if self.n_quality:
+            parts.append(quality)          # (B, n_quality) straight into the fusion layer
         return self.decoder(self.fusion(torch.cat(parts, dim=-1)))
 
 

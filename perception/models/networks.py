@@ -30,6 +30,7 @@ from perception.audio.highpass import HighpassedClip
 from perception.data.observation import Calibration, Observation
 from perception.models import inputs as mi
 from perception.models import nets
+from perception.models import quality as mq
 from perception.models.base import EndPointModel, Prediction, register
 from perception.vision.trajectory import TrackNormalizer, from_relative, make_relative
 
@@ -156,17 +157,20 @@ class NetworkModel(EndPointModel):
         normalizer: the track normaliser ('paper' configuration).
         net_kwargs: keyword arguments of the network.
         state_dict: trained weights (None: freshly initialised, seeded by the caller).
+        quality: read the sensor-quality inputs (`perception.models.quality`: clip SNR, dead channels, track cut);
+            False for every model trained before they existed.
     """
 
     audio_kind: str | None = "gcc"     # 'gcc', 'wave', 'paper' or None
     takes_track: bool = True
     uses_localisation: bool = False    # the classical per-impact localisation features (`LocalisationInput`)
+    supports_quality: bool = False     # may read the sensor-quality inputs (`perception.models.quality`)
     output_kind: str = "post"          # 'post' (rel. to the last observed point), 'complete' (rel. to ref), 'paper'
 
     def __init__(self, config: str = "default", ref_xy=(0.5, 0.0), gcc: GccConfig | None = None,
                  normalizer: TrackNormalizer | None = None, net_kwargs: dict | None = None, state_dict=None,
                  localisation: dict | None = None, extra_state_dicts: list | None = None,
-                 end_weight: float = END_WEIGHT):
+                 end_weight: float = END_WEIGHT, quality: bool = False):
         if config not in CONFIGS:
             raise ValueError(f"config {config!r} is not valid; choose one of {', '.join(CONFIGS)}")
         if config == "paper" and self.name != "multimodal":
@@ -184,6 +188,10 @@ class NetworkModel(EndPointModel):
             if normalizer is None:
                 raise ValueError("the 'paper' configuration needs the dataset's track normaliser")
         self.localisation = LocalisationInput.from_dict(localisation) if self.uses_localisation else None
+        if quality and not (self.supports_quality and config == "default"):
+            raise ValueError(f"the quality inputs exist for the default multimodal model only, not {self.name!r} "
+                             f"({config})")
+        self.quality = bool(quality)
         self.net = self.build_net()
         if state_dict is not None:
             self.net.load_state_dict(state_dict)
@@ -224,9 +232,10 @@ class NetworkModel(EndPointModel):
         return None
 
     def make_inputs(self, audio: np.ndarray | None, observed_px: np.ndarray, calibration: Calibration,
-                    localisation: np.ndarray | None = None) -> list:
+                    localisation: np.ndarray | None = None, audio_quality: np.ndarray | None = None) -> list:
         """The network's input tensors for a batch: audio (B, ...) features, observed (B, 65, 2) wrist px, raw
-        localisation features (B, F) for the models that use them."""
+        localisation features (B, F) for the models that use them, (B, 2) `perception.models.quality.audio_quality`
+        rows for a model with `quality` (its track part is computed here from `observed_px`)."""
         out = []
         if self.audio_kind == "gcc":
             a = np.asarray(audio, dtype=np.float32)
@@ -243,7 +252,29 @@ class NetworkModel(EndPointModel):
             if localisation is None:
                 raise ValueError(f"{self.name} needs its localisation features")
             out.append(torch.from_numpy(self.localisation.standardise(localisation)))
+        if self.quality:
+            if audio_quality is None:
+                raise ValueError(f"{self.name} needs the audio-quality rows of its inputs")
+            out.append(torch.from_numpy(mq.quality_array(audio_quality, observed_px, calibration)))
         return out
+
+    def without_audio(self, mask: np.ndarray, audio: np.ndarray | None, localisation: np.ndarray | None,
+                      audio_quality: np.ndarray | None) -> tuple:
+        """Modality dropout: copies of a batch's audio-derived inputs with the rows where `mask` (B,) is True
+        replaced by their encoding of a missing recording: all-zero audio features (what a silent clip gives: its
+        GCC frames are gated to zero), NaN localisation features (each then enters as missing: z-score 0, missing
+        flag 1, encoding 0), the audio quality of a silent clip. The track inputs are left alone."""
+        mask = np.asarray(mask, dtype=bool)
+        if audio is not None:
+            audio = np.array(audio, copy=True)
+            audio[mask] = 0
+        if localisation is not None:
+            localisation = np.array(localisation, dtype=np.float64, copy=True)
+            localisation[mask] = np.nan
+        if audio_quality is not None:
+            audio_quality = np.array(audio_quality, dtype=np.float64, copy=True)
+            audio_quality[mask] = mq.SILENT_AUDIO_QUALITY
+        return audio, localisation, audio_quality
 
     # --- outputs ------------------------------------------------------------------------------------------------
     def targets(self, complete_px: np.ndarray, end_xy_m: np.ndarray, observed_px: np.ndarray,
@@ -284,9 +315,9 @@ class NetworkModel(EndPointModel):
 
     # --- EndPointModel ------------------------------------------------------------------------------------------
     def forward_arrays(self, audio, observed_px: np.ndarray, calibration: Calibration,
-                       localisation: np.ndarray | None = None) -> np.ndarray:
+                       localisation: np.ndarray | None = None, audio_quality: np.ndarray | None = None) -> np.ndarray:
         with torch.no_grad():
-            inputs = self.make_inputs(audio, observed_px, calibration, localisation)
+            inputs = self.make_inputs(audio, observed_px, calibration, localisation, audio_quality)
             members = [self.net] + self.extra_members
             if inputs and inputs[0].shape[0] == 1:         # one drop (the robot's case): the traced networks
                 members = [self._traced(m, inputs) for m in members]   # (eval mode is part of the trace)
@@ -319,6 +350,7 @@ class NetworkModel(EndPointModel):
     def _predict_batch(self, observations: list[Observation], calibration: Calibration) -> list[Prediction]:
         observed = np.stack([o.observed_px for o in observations])
         audio, impacts = [], []
+        quality = np.stack([mq.audio_quality(o.audio, o.sample_rate) for o in observations]) if self.quality else None
         for o in observations:
             # One HighpassedClip per drop: its audio features and its localisation features filter the audio once
             # (the audio features first: the localiser's windows inside the GCC crop reuse its causal filter).
@@ -328,7 +360,7 @@ class NetworkModel(EndPointModel):
             if self.localisation is not None:
                 impacts.append(self.localisation.impacts(o, clip))
         loc = self.localisation.raw(np.stack(impacts), observed, calibration) if impacts else None
-        out = self.forward_arrays(np.stack(audio) if audio else None, observed, calibration, loc)
+        out = self.forward_arrays(np.stack(audio) if audio else None, observed, calibration, loc, quality)
         traj, end = self.decode(out, observed, calibration)
         return [Prediction(t, e) for t, e in zip(traj, end)]
 
@@ -337,7 +369,8 @@ class NetworkModel(EndPointModel):
                 "normalizer": None if self.normalizer is None else self.normalizer.to_dict(),
                 "net_kwargs": self.net_kwargs, "state_dict": self.net.state_dict(),
                 "localisation": None if self.localisation is None else self.localisation.to_dict(),
-                "extra_state_dicts": [m.state_dict() for m in self.extra_members], "end_weight": self.end_weight}
+                "extra_state_dicts": [m.state_dict() for m in self.extra_members], "end_weight": self.end_weight,
+                "quality": self.quality}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "NetworkModel":
@@ -345,12 +378,13 @@ class NetworkModel(EndPointModel):
         return cls(state["config"], state["ref_xy"], GccConfig.from_dict(state["gcc"]),
                    TrackNormalizer.from_dict(norm) if norm else None, state.get("net_kwargs", {}),
                    state["state_dict"], state.get("localisation"), state.get("extra_state_dicts"),
-                   state.get("end_weight", END_WEIGHT))
+                   state.get("end_weight", END_WEIGHT), bool(state.get("quality", False)))
 
     def describe(self) -> str:
         k = 1 + len(self.extra_members)
         members = f", ensemble of {k}" if k > 1 else ""
-        return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters{members})"
+        quality = ", quality inputs" if self.quality else ""
+        return f"{self.name} ({self.config}, {nets.count_parameters(self.net):,} parameters{members}{quality})"
 
     def members(self) -> list["NetworkModel"]:
         """The ensemble's members as single models (a single model: itself, copied)."""
@@ -370,7 +404,8 @@ class NetworkModel(EndPointModel):
         for m in models[1:]:
             if type(m) is not type(first) or m.config != first.config or not np.allclose(m.ref_xy, first.ref_xy) \
                     or (m.localisation is None) != (first.localisation is None) or \
-                    (m.localisation is not None and not m.localisation.same_statistics(first.localisation)):
+                    (m.localisation is not None and not m.localisation.same_statistics(first.localisation)) or \
+                    m.quality != first.quality:
                 raise ValueError("ensemble members must share model, configuration, reference point and input "
                                  "statistics (train them on the same dataset)")
         sds = [m.net.state_dict() for m in models[1:]]
@@ -386,12 +421,14 @@ class NetworkModel(EndPointModel):
 class MultimodalModel(NetworkModel):
     name = "multimodal"
     uses_localisation = True
+    supports_quality = True
 
     def build_net(self):
         if self.config == "paper":
             return nets.PaperMultimodalNet()
         return nets.MultimodalNet(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD),
-                                  n_localisation=self.localisation.n_inputs, **self.net_kwargs)
+                                  n_localisation=self.localisation.n_inputs,
+                                  n_quality=mq.N_QUALITY if self.quality else 0, **self.net_kwargs)
 
 
 @register
