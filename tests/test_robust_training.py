@@ -2,6 +2,7 @@
 sensor-quality inputs, and that every shipped checkpoint still predicts as before they existed."""
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -154,7 +155,7 @@ def _synthetic_clip(noise_rms: float, peak: float = 0.3, seed: int = 0) -> np.nd
 def test_audio_quality_falls_with_the_noise_and_reads_the_snr():
     levels = [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2]
     snr = [mq.audio_quality(_synthetic_clip(r))[0] for r in levels]
-    assert all(a > b for a, b in zip(snr, snr[1:])), snr
+    assert all(a > b for a, b in itertools.pairwise(snr)), snr
     for r, v in zip(levels, snr):
         # The floor is the 10th-percentile 10 ms frame rms: the noise rms within 0.5 dB (480-sample frames: the
         # frame rms spreads by 1 / sqrt(960) = 3 %, its 10th percentile lies 0.36 dB below the rms).

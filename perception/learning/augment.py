@@ -91,7 +91,7 @@ class AugmentConfig:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict) -> "AugmentConfig":
+    def from_dict(cls, data: dict) -> AugmentConfig:
         known = set(cls.__dataclass_fields__)
         unknown = sorted(set(data) - known)
         if unknown:
@@ -167,7 +167,7 @@ class Variants:
     def k(self) -> int:
         return self.observed_px.shape[1]
 
-    def subset(self, index) -> "Variants":
+    def subset(self, index) -> Variants:
         return Variants(None if self.audio is None else self.audio[index],
                         None if self.impacts is None else self.impacts[index], self.audio_quality[index],
                         self.observed_px[index])

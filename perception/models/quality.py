@@ -46,7 +46,7 @@ def audio_quality(audio: np.ndarray, sample_rate: int = 48000) -> np.ndarray:
     dead = float(c - np.count_nonzero(live))
     if not live.any():
         return np.array([0.0, dead])
-    step = max(1, int(round(FRAME_S * sample_rate)))
+    step = max(1, round(FRAME_S * sample_rate))
     k = n // step
     if k < 2:
         frames = a[live][:, None, :]
