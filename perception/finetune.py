@@ -173,7 +173,8 @@ def fine_tune(base, data, recipe, train_only: tuple[str, ...] = ()):
 
 
 def _ends(model, data) -> np.ndarray:
-    out = model.forward_arrays(data.audio, data.observed_px, data.calibration, data.localisation)
+    out = model.forward_arrays(data.audio, data.observed_px, data.calibration, data.localisation,
+                               data.audio_quality)
     return model.decode(out, data.observed_px, data.calibration)[1]
 
 

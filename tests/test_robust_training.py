@@ -232,6 +232,13 @@ def test_training_with_every_option_completes_and_round_trips(tiny_dataset, tmp_
     again = load_checkpoint(out)
     for a, b in zip(model.predict_batch(obs, test.calibration), again.predict_batch(obs, test.calibration)):
         np.testing.assert_allclose(a.end_xy_m, b.end_xy_m, atol=1e-12)
+    # fine-tuning rebuilds the same inputs (the quality rows among them)
+    from perception.finetune import main as finetune_main
+
+    report = tmp_path / "ft.json"
+    assert finetune_main(["--data", str(tiny_dataset), "--checkpoint", str(out), "--folds", "2", "--report",
+                          str(report), "--no-progress"]) == 0
+    assert json.loads(report.read_text())["fine_tuned"]["n"] == 10
     # the augmented variants were cached: a second load reads them
     from perception.learning.augment import dataset_variants
 
