@@ -838,7 +838,7 @@ def _warn_split_change(split, seeds, base_seed, old_count, count, log) -> None:
     detail = ", ".join(f"{a} -> {b} {k}" for (a, b), k in sorted(moves.items()))
     log(f"WARNING: the split changed with the extension from {old_count} to {count} drops: {n} of the {old_count} "
         f"earlier drops changed split" + (f" ({detail})" if detail else "") + "; results on the earlier test/val "
-        f"split are not comparable with the new one")
+        "split are not comparable with the new one")
 
 
 def _finish(out: Path, manifest: dict, count: int, base_seed: int, last_seed: int, attempted: int, exclusions: dict,

@@ -104,9 +104,10 @@ class TrialResult:
                 "wall_s": float(self.wall_s), "sim_s": float(self.sim_s)}
 
 
-def robot_calibration(scenario: Scenario, release_camera, ceiling_camera) -> Calibration:
-    """What the robot knows about its sensors: the wrist camera at the release pose (at the tracking resolution),
-    the ceiling camera, the microphones' positions and the dropped object's rest height."""
+def robot_calibration(scenario, release_camera, ceiling_camera) -> Calibration:
+    """What the robot knows about its sensors (`scenario`: a `sim.scenario.Scenario`, whichever rig runs it): the
+    wrist camera at the release pose (at the tracking resolution), the ceiling camera, the microphones' positions and
+    the dropped object's rest height."""
     d = scenario.to_dict()
     return Calibration(release_camera, ceiling_camera, None, mic_positions_from_mapping(d["microphones"]),
                        rest_height_of(d["object"]))

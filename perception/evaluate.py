@@ -52,7 +52,7 @@ import numpy as np
 from perception.data.format import DatasetError
 from perception.data.observation import ObservationDataset, observation_of, truth_of, view_height_of
 from perception.errors import PerceptionError
-from perception.learning.metrics import (displacement_error_cm, height_key, paired_p_value, report_heights, summarise,
+from perception.learning.metrics import (displacement_error_cm, height_key, paired_p_value, summarise,
                                          task_success_by_height)
 
 SPLIT_CHOICES = ("test", "all", "train", "val")

@@ -159,6 +159,15 @@ def main(argv: list[str] | None = None) -> int:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():
         return _error(f"--data {args.data}: no such dataset folder")
+    from perception.data.format import DatasetError, read_manifest
+    from perception.lockbox import refusal
+
+    try:
+        why_not = refusal(read_manifest(args.data), args.data)
+    except DatasetError as exc:
+        return _error(str(exc))
+    if why_not:
+        return _error(why_not)
     from rig.cli import CliError, check_output_file
 
     try:

@@ -19,7 +19,7 @@ import numpy as np
 from devices.camera import Camera, CameraError, Frame, FrameClip, HandEyePose
 from devices.ground_truth import DropTruth, GroundTruth, HeldTruth
 from devices.microphones import AudioClip, MicArray, MicrophoneError
-from devices.rig import CaptureWindow, DropCapture, Rig, capture_window_of
+from devices.rig import DropCapture, Rig, capture_window_of
 from rig.cameras import Intrinsics
 from rig.mic_array import mic_positions_m
 from sim.drop import CAMERAS, DropRecord

@@ -97,20 +97,21 @@ def test_evaluate_refuses_a_lockbox(made, ckpts, tmp_path, capsys):
 
 
 def test_robustness_and_finetune_refuse_a_lockbox(made, ckpts, tmp_path, capsys):
-    """Every reader but `score` refuses a lockbox (evaluate above; training is checked in its own tests)."""
-    from perception import finetune
+    """Every reader but `score` refuses a lockbox (evaluate above): robustness, finetune and train."""
+    from perception import finetune, train
     from perception.robustness.__main__ import main as robustness_main
 
     folder, _ = made
     runs = (lambda: robustness_main(["--data", str(folder), "--checkpoints", str(ckpts), "--report",
                                      str(tmp_path / "r.json"), "--quiet"]),
             lambda: finetune.main(["--data", str(folder), "--checkpoints", str(ckpts), "--folds", "2", "--report",
-                                   str(tmp_path / "f.json")]))
+                                   str(tmp_path / "f.json")]),
+            lambda: train.main(["--data", str(folder), "--model", "b3", "--out", str(tmp_path / "t.pt")]))
     for run in runs:
         rc = run()
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and "lockbox 'tiny'" in err[0], err
-    assert not (tmp_path / "r.json").exists() and not (tmp_path / "f.json").exists()
+    assert not any((tmp_path / name).exists() for name in ("r.json", "f.json", "t.pt"))
 
 
 def test_score_once(fresh, ckpts, tmp_path, capsys):

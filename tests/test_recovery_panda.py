@@ -6,7 +6,6 @@ episodes run the Panda scenario end to end and check the outcome against the sim
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from demo.trial import TrialRunner
 from recovery.moves import Kinematics

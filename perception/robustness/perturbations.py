@@ -334,8 +334,8 @@ def _conditions() -> dict[str, Condition]:
     for px in (1, 3):
         c.append(Condition(f"track_noise_{px}px", f"{px} px Gaussian noise on every wrist detection", "track",
                            lambda r, g, k, px=px: track_noise(r, g, float(px))))
-    c.append(Condition("track_cut_half", "the track cut at half its detections (no flag input: as is)", "track",
-                       lambda r, g, k: cut_track(r, 0.5)))
+    c.append(Condition("track_cut_half", "the track cut at half its detections (as is; --quality-inputs models read "
+                       "a cut flag)", "track", lambda r, g, k: cut_track(r, 0.5)))
     return {x.name: x for x in c}
 
 
