@@ -94,10 +94,11 @@ class DropTorchDataset(Dataset):
         return (f.n_frames, f.n_bins, f.n_channels) if f.n_frames is not None else None
 
     def stored_checksum(self, seed: int) -> str:
-        """The `checksum` entry of drop `seed`'s file, read alone (the rest of the file is checked when it is loaded).
+        """The `checksum` entry of drop `seed`'s file, verified against the file's arrays (the whole file is read:
+        `perception.data.feature_cache.stored_checksum`).
 
         Raises:
-            DatasetError: the file is missing or unreadable.
+            DatasetError: the file is missing, unreadable, or edited without its checksum.
         """
         return stored_checksum(self.drops.drop_path(seed))
 
