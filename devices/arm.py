@@ -118,6 +118,16 @@ class JointTrajectory:
         """Time of the last sample (s)."""
         return float(self.times_s[-1])
 
+    def at_control_steps(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The commands of a driver that runs this trajectory at a fixed control period `dt_s` (s): for each step
+        k = 1..n (n = ceil(duration / dt)) the time k dt (the last clipped to the duration) and the positions and
+        velocities linearly interpolated there, shapes (n,), (n, 7), (n, 7)."""
+        n = int(np.ceil(self.duration_s / dt_s - 1e-9))
+        t_steps = np.minimum(np.arange(1, n + 1) * dt_s, self.duration_s)
+        q = np.column_stack([np.interp(t_steps, self.times_s, self.positions_rad[:, j]) for j in range(7)])
+        v = np.column_stack([np.interp(t_steps, self.times_s, self.velocities_rad_s[:, j]) for j in range(7)])
+        return t_steps, q, v
+
     def __len__(self) -> int:
         return len(self.times_s)
 
@@ -298,6 +308,17 @@ class ArmDriver(abc.ABC):
         trajectory.check(self.envelope)
         monitor = ExecutionMonitor(self.envelope, trajectory, self.monitor_config)
         return monitor.finish(self._execute(trajectory, monitor.observe))
+
+    def check_start(self, trajectory: JointTrajectory, start: JointState, tolerance_rad: float) -> None:
+        """Raise DriverError when `trajectory`'s first sample lies more than `tolerance_rad` from the measured
+        `start` on any joint (a driver refuses a trajectory that would jump)."""
+        gap = np.abs(trajectory.positions_rad[0] - start.positions_rad)
+        if gap.max() > tolerance_rad:
+            j = int(np.argmax(gap))
+            raise DriverError(f"trajectory starts {gap[j]:.4f} rad away from the measured joint "
+                              f"{self.robot.arm_joint_names[j]} ({trajectory.positions_rad[0, j]:.4f} vs "
+                              f"{start.positions_rad[j]:.4f} rad); it must start within {tolerance_rad} rad of the "
+                              "current state")
 
     @abc.abstractmethod
     def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:

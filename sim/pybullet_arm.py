@@ -119,21 +119,10 @@ class PyBulletDriver(ArmDriver):
     def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:
         self._require_connected()
         start = self.joint_state()
-        gap = np.abs(trajectory.positions_rad[0] - start.positions_rad)
-        if gap.max() > self.start_tolerance_rad:
-            j = int(np.argmax(gap))
-            raise DriverError(f"trajectory starts {gap[j]:.4f} rad away from the measured joint "
-                              f"{self.robot.arm_joint_names[j]} ({trajectory.positions_rad[0, j]:.4f} vs "
-                              f"{start.positions_rad[j]:.4f} rad); it must start within {self.start_tolerance_rad} "
-                              "rad of the current state")
-        dt = self.time_step_s
-        t, q, v = trajectory.times_s, trajectory.positions_rad, trajectory.velocities_rad_s
-        n_steps = int(np.ceil(trajectory.duration_s / dt - 1e-9))
-        # Motor targets at each step's end time, linearly interpolated between the trajectory's samples, all
-        # computed before the first step; the loop then works on plain floats.
-        t_steps = np.minimum(np.arange(1, n_steps + 1) * dt, trajectory.duration_s)
-        q_steps = np.column_stack([np.interp(t_steps, t, q[:, j]) for j in range(7)])
-        v_steps = np.column_stack([np.interp(t_steps, t, v[:, j]) for j in range(7)])
+        self.check_start(trajectory, start, self.start_tolerance_rad)
+        # Motor targets at each step's end time, all computed before the first step; the loop then works on plain
+        # floats.
+        t_steps, q_steps, v_steps = trajectory.at_control_steps(self.time_step_s)
         t0 = self.world.time_s
         max_err = 0.0
         completed = True
@@ -151,7 +140,7 @@ class PyBulletDriver(ArmDriver):
                 arm.command_positions(arm.joint_positions())
                 break
         if completed:
-            arm.command_positions(q[-1])
+            arm.command_positions(trajectory.positions_rad[-1])
         end = self.joint_state()
         return ExecutionResult(completed, end, max_err, end.time_s - t0)
 

@@ -347,20 +347,11 @@ class KortexDriver(ArmDriver):
     def _execute(self, trajectory: JointTrajectory, on_state: StateCallback) -> ExecutionResult:
         self._require_connected()
         start = self.joint_state()
-        gap = np.abs(trajectory.positions_rad[0] - start.positions_rad)
-        if gap.max() > self.options.start_tolerance_rad:
-            j = int(np.argmax(gap))
-            raise DriverError(f"trajectory starts {gap[j]:.4f} rad away from the measured joint "
-                              f"{self.robot.arm_joint_names[j]} ({trajectory.positions_rad[0, j]:.4f} vs "
-                              f"{start.positions_rad[j]:.4f} rad); it must start within "
-                              f"{self.options.start_tolerance_rad} rad of the current state")
-        dt = self.dt
-        t, q, v = trajectory.times_s, trajectory.positions_rad, trajectory.velocities_rad_s
-        n = int(np.ceil(trajectory.duration_s / dt - 1e-9))
+        self.check_start(trajectory, start, self.options.start_tolerance_rad)
         # Cycle k sends the trajectory at (k + 1) dt, as the PyBullet driver targets each step's end time.
-        t_cycles = np.minimum(np.arange(1, n + 1) * dt, trajectory.duration_s)
-        q_cycles = np.column_stack([np.interp(t_cycles, t, q[:, j]) for j in range(7)])
-        v_cycles = np.column_stack([np.interp(t_cycles, t, v[:, j]) for j in range(7)])
+        dt = self.dt
+        t_cycles, q_cycles, v_cycles = trajectory.at_control_steps(dt)
+        n = len(t_cycles)
         deg_cycles = units.radians_to_kortex_degrees(q_cycles)
         vdeg_cycles = units.radians_per_s_to_degrees(v_cycles)
         max_err, completed = 0.0, True
