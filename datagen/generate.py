@@ -159,6 +159,15 @@ def _camera_dict(camera) -> dict:
             "T_world_cam": np.asarray(camera.T_world_cam, dtype=float).tolist()}
 
 
+def detection_summary(mapping, w_det, c_det) -> dict:
+    """The manifest's record of a ceiling-to-wrist calibration: corners and boards each camera saw, the corners both
+    saw, and the mapping's residuals (wrist px)."""
+    return {"wrist_corners": len(w_det), "wrist_boards": list(w_det.boards),
+            "ceiling_corners": len(c_det), "ceiling_boards": list(c_det.boards),
+            "common_corners": int(len(np.intersect1d(w_det.ids, c_det.ids))),
+            "rms_px": mapping.rms_px, "max_error_px": mapping.max_error_px}
+
+
 def calibrate_dataset(scenario) -> dict:
     """Calibrate the ceiling -> wrist table-plane mapping at the scenario's release pose (before the release).
 
@@ -196,10 +205,7 @@ def calibrate_dataset(scenario) -> dict:
         "still_mapping": still.to_dict(),
         "wrist_still_size": list(still.wrist_size),
         "ceiling_still_size": list(still.ceiling_size),
-        "wrist_corners": len(w_det), "wrist_boards": list(w_det.boards),
-        "ceiling_corners": len(c_det), "ceiling_boards": list(c_det.boards),
-        "common_corners": int(len(np.intersect1d(w_det.ids, c_det.ids))),
-        "rms_px": mapping.rms_px, "max_error_px": mapping.max_error_px,
+        **detection_summary(mapping, w_det, c_det),
         "note": "H_wrist_from_ceiling maps ceiling px -> wrist px (homogeneous, pixel (0,0) = centre of the top-left "
                 "pixel) at the tracking resolutions wrist_size / ceiling_size; rms_px in wrist px",
     }

@@ -102,7 +102,7 @@ def rig_calibration(rig, markers) -> dict:
     Raises:
         perception.errors.CalibrationError: fewer than 4 corners common to both frames (the message says how many).
     """
-    from datagen.generate import _camera_dict
+    from datagen.generate import _camera_dict, detection_summary
     from perception.vision.calibration import calibrate_from_detections, detect_charuco_corners
 
     (w_frame, _), (c_frame, _) = rig.wrist_camera.still(), rig.ceiling_camera.still()
@@ -112,10 +112,7 @@ def rig_calibration(rig, markers) -> dict:
     mapping = calibrate_from_detections(w_det, c_det).rescaled((wk.width, wk.height), (ck.width, ck.height))
     calibration = {
         "mapping": mapping.to_dict(),
-        "wrist_corners": len(w_det), "wrist_boards": list(w_det.boards),
-        "ceiling_corners": len(c_det), "ceiling_boards": list(c_det.boards),
-        "common_corners": int(len(np.intersect1d(w_det.ids, c_det.ids))),
-        "rms_px": mapping.rms_px, "max_error_px": mapping.max_error_px,
+        **detection_summary(mapping, w_det, c_det),
         "note": "from one still of each of the rig's cameras at the release pose (python -m demo.record); "
                 "H_wrist_from_ceiling maps ceiling px -> wrist px at the tracking resolutions",
     }
