@@ -17,12 +17,13 @@ import math
 import cv2
 import numpy as np
 
-from rig.cameras import PinholeCamera
+from rig.cameras import Intrinsics, PinholeCamera
 from sim.bullet import pb
 from sim.realism.config import CameraRealismConfig
 from sim.realism.draw import CameraDraw
 
-FINGER_STEP_M = 0.002     # the background shows the opening fingers in steps of this (m per finger)
+FINGER_STEP_PX = 4.0      # the background shows the opening fingers in steps that move them about this far (px)
+OVERLAY_MARGIN_PX = 3     # the object's render window: its projected bounding box grown by this on every side
 SHADOW_DARKENING = 0.55   # the table's brightness inside the object's shadow (ambient light only)
 _AMBIENT, _DIFFUSE, _SPECULAR = 0.6, 0.35, 0.05
 
@@ -42,8 +43,9 @@ def believed_camera(true_camera: PinholeCamera, draw: CameraDraw) -> PinholeCame
 
 
 def add_sensor_noise(image: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
-    """(H, W, 3) uint8: the float image plus Gaussian noise of `std` levels, rounded and clipped to 0..255."""
-    noisy = np.asarray(image, dtype=np.float64) + rng.normal(0.0, std, image.shape)
+    """(H, W, 3) uint8: the float image plus Gaussian noise of `std` levels, rounded and clipped to 0..255.
+    Single precision: the levels are integers, so float32 loses nothing and halves the cost of the draw."""
+    noisy = np.asarray(image, dtype=np.float32) + np.float32(std) * rng.standard_normal(image.shape, dtype=np.float32)
     return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
 
@@ -71,22 +73,46 @@ def _render_lit(camera: PinholeCamera, client, light, shadow: bool) -> tuple[np.
     return np.ascontiguousarray(img), np.asarray(depth, dtype=np.float32).reshape(k.height, k.width)
 
 
+def window_camera(camera: PinholeCamera, u0: int, v0: int, width: int, height: int) -> PinholeCamera:
+    """The camera that renders only pixels [u0, u0 + width) x [v0, v0 + height) of `camera`'s image: the same pose
+    and focal lengths, the principal point moved by the window's integer corner, so its pixel (u, v) samples the
+    same ray as `camera`'s pixel (u0 + u, v0 + v)."""
+    k = camera.intrinsics
+    return PinholeCamera(Intrinsics(width=int(width), height=int(height), fx=k.fx, fy=k.fy, cx=k.cx - u0,
+                                    cy=k.cy - v0), camera.T_world_cam)
+
+
+def finger_step_m(camera: PinholeCamera, pads_world_m) -> float:
+    """Finger travel (m) that moves the pads about FINGER_STEP_PX in `camera`'s image: FINGER_STEP_PX x distance / f."""
+    k = camera.intrinsics
+    distance = float(np.linalg.norm(np.asarray(pads_world_m) - np.asarray(camera.T_world_cam)[:3, 3]))
+    return FINGER_STEP_PX * max(distance, 1e-3) / (0.5 * (k.fx + k.fy))
+
+
 class LitRenderer:
     """Renders the world under the drop's light: the scene's background (cached per camera and arm state) with the
-    shadow flag, the object from the compositing renderer's overlay client, and the object's cast shadow."""
+    shadow flag, the object from the compositing renderer's overlay client in a window around it, and the object's
+    cast shadow."""
 
     def __init__(self, world, draw: CameraDraw, shadows: bool):
         self.world, self.draw, self.shadows = world, draw, shadows
         self.light = np.asarray(draw.light_direction, dtype=float)
         self._cache: dict = {}
+        self._finger_steps: dict = {}
 
     def _background(self, camera: PinholeCamera):
-        # Keyed by the arm's joints and the fingers to FINGER_STEP_M: while the gripper opens (seconds at the 2F-85's
-        # slowest speed) a full shadowed render per subframe would cost ~80 ms each.
+        # Keyed by the arm's joints and the fingers to a step that moves them ~FINGER_STEP_PX in this camera's image
+        # (1.8 mm for the wrist camera, 16 mm for the ceiling one): while the gripper opens (seconds at the 2F-85's
+        # slowest speed) a full shadowed render per subframe would cost ~70 ms each.
         state = self.world.arm.state_vector()
         n_arm = len(self.world.arm.arm_joints)
-        key = (camera.T_world_cam.tobytes(), np.round(state[:n_arm], 5).tobytes(),
-               np.floor(state[n_arm:] / FINGER_STEP_M).astype(np.int64).tobytes())
+        pose_key = camera.T_world_cam.tobytes()
+        arm_key = np.round(state[:n_arm], 5).tobytes()
+        if (pose_key, arm_key) not in self._finger_steps:
+            pads = self.world.link_pose(self.world.robot.grasp_frame)[:3, 3]
+            self._finger_steps[(pose_key, arm_key)] = finger_step_m(camera, pads)
+        step = self._finger_steps[(pose_key, arm_key)]
+        key = (pose_key, arm_key, np.floor(state[n_arm:] / step).astype(np.int64).tobytes())
         if key not in self._cache:
             if len(self._cache) > 8:
                 self._cache.clear()
@@ -111,6 +137,23 @@ class LitRenderer:
         cv2.fillConvexPoly(mask, hull, 1)
         return mask.astype(bool)
 
+    def _object_window(self, camera: PinholeCamera, position, quaternion) -> tuple[int, int, int, int] | None:
+        """(u0, v0, u1, v1): the image window holding the object's pixels (its projected vertices' bounding box grown
+        by OVERLAY_MARGIN_PX, clipped to the image), or None when the object is behind the camera or off the image."""
+        R = np.asarray(pb.getMatrixFromQuaternion(list(quaternion))).reshape(3, 3)
+        verts = self.world.geometry.vertices_m @ R.T + np.asarray(position)
+        px = camera.project(verts)
+        if not np.all(np.isfinite(px)):
+            return None
+        k = camera.intrinsics
+        u0 = max(int(np.floor(px[:, 0].min())) - OVERLAY_MARGIN_PX, 0)
+        v0 = max(int(np.floor(px[:, 1].min())) - OVERLAY_MARGIN_PX, 0)
+        u1 = min(int(np.ceil(px[:, 0].max())) + OVERLAY_MARGIN_PX + 1, k.width)
+        v1 = min(int(np.ceil(px[:, 1].max())) + OVERLAY_MARGIN_PX + 1, k.height)
+        if u1 <= u0 or v1 <= v0:
+            return None
+        return u0, v0, u1, v1
+
     def render(self, camera: PinholeCamera) -> np.ndarray:
         """(H, W, 3) float64 image of the world now under the drop's light (before noise and compression)."""
         st = self.world.scene.object_state()
@@ -123,9 +166,13 @@ class LitRenderer:
         overlay = self.world.sensors.renderer
         overlay.overlay_client.resetBasePositionAndOrientation(overlay.overlay_body, list(map(float, st.position_m)),
                                                                list(map(float, st.quaternion_xyzw)))
-        obj_rgb, obj_depth = _render_lit(camera, overlay.overlay_client, self.light, False)
-        front = obj_depth < bg_depth
-        out[front] = obj_rgb[front]
+        window = self._object_window(camera, st.position_m, st.quaternion_xyzw)
+        if window is not None:
+            u0, v0, u1, v1 = window
+            obj_rgb, obj_depth = _render_lit(window_camera(camera, u0, v0, u1 - u0, v1 - v0),
+                                             overlay.overlay_client, self.light, False)
+            front = obj_depth < bg_depth[v0:v1, u0:u1]
+            out[v0:v1, u0:u1][front] = obj_rgb[front]
         return np.clip(out * self.draw.light_gain, 0.0, 255.0)
 
 
@@ -199,4 +246,5 @@ class RealisticCameras:
         return frames, true_t[keep] + jitter[keep], np.flatnonzero(lost)
 
 
-__all__ = ["LitRenderer", "RealisticCameras", "add_sensor_noise", "believed_camera", "jpeg_round_trip", "psnr_db"]
+__all__ = ["LitRenderer", "RealisticCameras", "add_sensor_noise", "believed_camera", "finger_step_m", "jpeg_round_trip",
+           "psnr_db", "window_camera"]
