@@ -419,6 +419,58 @@ def test_motion_blur_smears_the_falling_object(cube):
         assert mixed_b > 2.0 * mixed_s and full_b + mixed_b > full_s + mixed_s
 
 
+def test_the_object_rendered_in_its_window_is_the_full_render_cut_out(cube):
+    """The object is rendered only in a window around its projection (`window_camera`); those pixels are the full
+    image's, and no object pixel lies outside the window, near and far from the camera, in both cameras."""
+    from sim.realism.camera import LitRenderer, _render_lit, window_camera
+    from sim.realism.draw import draw_sensors
+    from sim.world import DropWorld
+
+    sc = _realistic(cube)
+    with DropWorld(sc) as world:
+        world.prepare_release(np.random.default_rng(0))
+        draw = draw_sensors(sc.sensors, 70_000, sc.table.center_xy_m, sc.table.size_m)
+        lit = LitRenderer(world, draw.camera, True)
+        overlay = world.sensors.renderer
+        quat = [0.1, 0.2, 0.3, float(np.sqrt(1 - 0.14))]
+        start = np.asarray(world.scene.object_state().position_m)
+        for camera in (world.release_camera, world.ceiling_camera):
+            for offset in ([0.0, 0.0, 0.0], [0.01, 0.02, -0.1], [-0.03, 0.02, -0.25]):
+                pos = start + offset
+                overlay.overlay_client.resetBasePositionAndOrientation(overlay.overlay_body, list(pos), quat)
+                full_rgb, full_depth = _render_lit(camera, overlay.overlay_client, lit.light, False)
+                u0, v0, u1, v1 = lit._object_window(camera, pos, quat)
+                rgb, depth = _render_lit(window_camera(camera, u0, v0, u1 - u0, v1 - v0), overlay.overlay_client,
+                                         lit.light, False)
+                on_object = full_depth < 1.0 - 1e-6
+                assert on_object.sum() > 40
+                assert on_object[v0:v1, u0:u1].sum() == on_object.sum()            # nothing outside the window
+                assert np.array_equal(depth < 1.0 - 1e-6, on_object[v0:v1, u0:u1])
+                # the same rays: the colours agree to a level of rounding, the depths to float32 precision
+                assert np.abs(rgb.astype(int) - full_rgb[v0:v1, u0:u1]).max() <= 1
+                assert np.abs(depth - full_depth[v0:v1, u0:u1]).max() < 1e-6
+
+
+def test_the_finger_step_moves_the_fingers_the_same_pixels_in_each_camera(cube):
+    """About FINGER_STEP_PX of image motion in each camera: fine where the fingers are near (wrist), coarse far
+    (ceiling)."""
+    from sim.realism.camera import FINGER_STEP_PX, finger_step_m
+    from sim.world import DropWorld
+
+    with DropWorld(cube) as world:
+        world.prepare_release(np.random.default_rng(0))
+        pads = world.link_pose(world.robot.grasp_frame)[:3, 3]
+        for camera in (world.release_camera, world.ceiling_camera):
+            step = finger_step_m(camera, pads)
+            axis = np.asarray(camera.T_world_cam)[:3, 0]              # along the image rows, at the pads' depth
+            moved = camera.project(np.stack([pads, pads + step * axis]))
+            # the step is scaled by the pads' distance, which exceeds their depth by 1 / cos(angle off the axis)
+            offset = pads - np.asarray(camera.T_world_cam)[:3, 3]
+            off_axis = np.linalg.norm(offset) / (offset @ np.asarray(camera.T_world_cam)[:3, 2])
+            assert abs(np.linalg.norm(moved[1] - moved[0]) - FINGER_STEP_PX * off_axis) < 0.01 * FINGER_STEP_PX
+        assert finger_step_m(world.release_camera, pads) < 0.25 * finger_step_m(world.ceiling_camera, pads)
+
+
 # --- physics ---------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("gap_speed_mps", [0.02, 0.15])
 def test_fingers_open_at_the_configured_speed(cube, gap_speed_mps):
