@@ -278,3 +278,21 @@ def test_end_to_end_on_the_tiny_dataset(tiny_dataset, tmp_path, capsys):
     assert "| white_noise_20dB |" in text and "| again |" in text and text in capsys.readouterr().out
     # a rerun gives the same report (seeded perturbations)
     assert _main(args) == 0 and json.loads(report.read_text()) == rep
+
+
+def test_split_perturbs_only_that_split(tiny_dataset, tmp_path):
+    """`--split val` scores exactly the val drops (the clean row equals the model's own answers on them)."""
+    from perception.data.observation import ObservationDataset
+    from perception.evaluate import find_checkpoints, load_models
+    from perception.learning.metrics import displacement_error_cm
+
+    report = tmp_path / "r.json"
+    assert _main(["--data", str(tiny_dataset), "--checkpoints", str(ROOT / "checkpoints"), "--models", "b3",
+                  "--split", "val", "--conditions", "clean", "--report", str(report), "--quiet"]) == 0
+    rep = json.loads(report.read_text())
+    val = ObservationDataset(tiny_dataset, "val")
+    assert rep["split"] == "val" and rep["count"] == len(val) < len(ObservationDataset(tiny_dataset))
+    model = load_models(find_checkpoints(ROOT / "checkpoints"), ["b3"])["b3"]
+    preds = model.predict_batch([val.observation(i) for i in range(len(val))], val.calibration)
+    err = displacement_error_cm(np.array([p.end_xy_m for p in preds]), val.end_xy_m())
+    assert rep["conditions"]["clean"]["models"]["b3"]["tde_cm_mean"] == pytest.approx(err.mean(), rel=1e-9)

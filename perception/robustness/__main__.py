@@ -45,6 +45,9 @@ def build_parser():
     p.add_argument("--models", nargs="+", default=None, help="only these models (checkpoint stems, b1); default all")
     p.add_argument("--conditions", nargs="+", default=None,
                    help=f"only these conditions ('clean' is always added); default all: {', '.join(CONDITION_NAMES)}")
+    p.add_argument("--split", default="all", choices=("all", "train", "val", "test"),
+                   help="which split of --data to perturb (default all; val to choose on a training set's own "
+                        "development split)")
     p.add_argument("--count", type=positive_int, default=None, help="use only the first N drops of each dataset "
                    "(default: all)")
     p.add_argument("--shift", action="append", default=[], metavar="NAME=DIR",
@@ -104,10 +107,11 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         names = ["clean"] + [c for c in CONDITION_NAMES if c in selected and c != "clean"]
-        ds = ObservationDataset(args.data)
+        ds = ObservationDataset(args.data, None if args.split == "all" else args.split)
         refuse_lockbox(ds, args.data)
         if len(ds) == 0:
-            raise DatasetError(f"--data {args.data}: the dataset holds no drops")
+            raise DatasetError(f"--data {args.data}: the dataset holds no drops"
+                               + ("" if args.split == "all" else f" in its {args.split} split"))
         runs = [DatasetRun(ds, [CONDITIONS[c] for c in names], None, args.count)]
         for name, folder in shifts:
             sds = ObservationDataset(folder)
@@ -118,8 +122,10 @@ def main(argv: list[str] | None = None) -> int:
         scoring = {str(r.ds.path): scoring_settings(r.ds) for r in runs}
         models = load_models(find_checkpoints(args.checkpoints), args.models)
         report = run_all(runs, models, scoring, chunk=args.chunk, progress=not args.quiet)
-        report = {"data": str(args.data), "count": runs[0].n, "view_height_m": scoring[str(ds.path)][0], **report}
-        caption = (f"Robustness on {args.data} ({runs[0].n} drops"
+        report = {"data": str(args.data), "split": args.split, "count": runs[0].n,
+                  "view_height_m": scoring[str(ds.path)][0], **report}
+        caption = (f"Robustness on {args.data}{'' if args.split == 'all' else ' (' + args.split + ' split)'} "
+                   f"({runs[0].n} drops"
                    + "".join(f"; {n}: {f}, {r.n} drops" for (n, f), r in zip(shifts, runs[1:])) + ").")
         table = markdown_report(report, caption)
         if args.report is not None:
