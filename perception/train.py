@@ -85,7 +85,8 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
         results.append(result)
     model = members[0] if ensemble == 1 else NetworkModel.ensemble(members)
     val_tde = float(np.mean(end_errors_cm(model, val)))
-    info = {"dataset": str(data_dir), "scenario": train_ds.drops.scenario_name, "n_train": len(train),
+    info = {"dataset": str(data_dir), "scenario": train_ds.drops.scenario_name,
+            "sensors": dataset_sensor_preset(train_ds.drops.manifest), "n_train": len(train),
             "n_val": len(val), "recipe": recipe.to_dict(), "ensemble": ensemble,
             "seeds": [recipe.seed + k for k in range(ensemble)],
             "best_epoch": [r.best_epoch for r in results] if ensemble > 1 else results[0].best_epoch,
@@ -95,6 +96,15 @@ def train_network(data_dir: Path, name: str, config: str, out: Path, recipe, log
     save_checkpoint(out, model, info)
     log(f"validation end error {val_tde:.2f} cm ({model.describe()}); {info['seconds'] / 60:.1f} min; wrote {out}")
     return model, info
+
+
+def dataset_sensor_preset(manifest: dict) -> str:
+    """The sensor preset a dataset was generated under, from its manifest: 'ideal' or 'realistic' ('ideal' for the
+    datasets made before scenarios had a `sensors:` section, which is what they were)."""
+    scenario = manifest.get("scenario") if isinstance(manifest, dict) else None
+    sensors = scenario.get("sensors") if isinstance(scenario, dict) else None
+    preset = sensors.get("preset") if isinstance(sensors, dict) else None
+    return str(preset) if preset else "ideal"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -204,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
 
             model, info = b6.fit(ObservationDataset(args.data, "train"), ObservationDataset(args.data, "val"),
                                  config=args.config, seed=args.seed)
-            info = dict(info, dataset=str(args.data), seconds=time.perf_counter() - t0,
+            train_ds = ObservationDataset(args.data, "train")
+            info = dict(info, dataset=str(args.data), sensors=dataset_sensor_preset(train_ds.drops.manifest),
+                        seconds=time.perf_counter() - t0,
                         command="python -m perception.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
             save_checkpoint(args.out, model, info)
             print(f"wrote {args.out}")
