@@ -54,7 +54,8 @@ def build_parser() -> Parser:
     p.add_argument("--no-video", action="store_true", help="write no video")
     p.add_argument("--events", type=Path, help="write every event as a JSON line here (default: none)")
     p.add_argument("--predictor", default=None,
-                   help="search-only, a model name, or a checkpoint path (default: the shipped multimodal model)")
+                   help="search-only, a model name, or a checkpoint path (default: the shipped multimodal model "
+                        "for the scenario's sensors: multimodal, or ideal/multimodal under the ideal preset)")
     p.add_argument("--rerun", type=Path, metavar="PATH.rrd", help="also log the episodes for the Rerun viewer "
                                                                   "(default: none)")
     p.add_argument("--gui", action="store_true", help="show PyBullet's GUI (needs a display)")
@@ -125,7 +126,7 @@ def run(args) -> int:
     from demo.plot import plot_topdown
     from demo.report import build_report, progress_line, summary_table, write_report
     from demo.trial import TrialRunner
-    from recovery.prediction import load_predictor
+    from recovery.prediction import default_model_for, load_predictor
     from sim.scenario import load_scenario
 
     if args.gui:
@@ -137,7 +138,8 @@ def run(args) -> int:
     scenario = load_scenario(args.scenario)
     paths = RunPaths(args, scenario.name)
     _check_rig(scenario, args, paths)
-    predictor = load_predictor(args.predictor)
+    predictor = load_predictor(args.predictor if args.predictor is not None else
+                               default_model_for(scenario.sensors.preset))
     bar = tqdm(total=args.trials, unit="trial", file=sys.stderr, disable=True if args.quiet else None,
                dynamic_ncols=True, leave=False)
     say = bar.write

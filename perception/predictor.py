@@ -3,6 +3,7 @@
     from perception.predictor import Predictor
     p = Predictor.load()                               # the shipped multimodal checkpoint
     p = Predictor.load("b6")                           # another shipped model, by name ('b1' needs no checkpoint)
+    p = Predictor.load("ideal/multimodal")             # the model trained on the paper's ideal-sensor dataset
     p = Predictor.load("checkpoints/multimodal.pt")    # any checkpoint file
     pred = p.predict(audio, observed_px, calibration)
     pred.trajectory_px                                 # (135, 2) wrist px at the release pose
@@ -21,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from perception.data.observation import SAMPLE_RATE_HZ, Calibration, Observation, ObservationError
-from perception.learning.checkpoint import CheckpointError, checkpoints_dir, load_checkpoint, shipped_checkpoint
+from perception.learning.checkpoint import (CheckpointError, load_checkpoint, shipped_checkpoint, shipped_names,
+                                           split_shipped_name)
 from perception.models.base import EndPointModel, Prediction
 
 DEFAULT_MODEL = "multimodal"
@@ -41,7 +43,8 @@ class Predictor:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Predictor":
-        """The shipped multimodal model (None), a shipped model by name, or a checkpoint file.
+        """The shipped multimodal model (None), a shipped model by name ('b6'; 'ideal/b6' for the set trained under
+        ideal sensors), or a checkpoint file.
 
         Raises:
             CheckpointError: no such file or shipped model, or a damaged / foreign checkpoint.
@@ -52,16 +55,16 @@ class Predictor:
             path = DEFAULT_MODEL
         text = str(path)
         models = load_all()
-        if text in models and not Path(text).exists():
-            if text == "b1":
+        _, model_name = split_shipped_name(text)
+        if model_name in models and not Path(text).exists():
+            if model_name == "b1":
                 return cls(models["b1"](), "b1 (no checkpoint)")
             file = shipped_checkpoint(text)
             return cls(load_checkpoint(file), str(file))
         file = Path(path)
         if not file.is_file():
-            shipped = ", ".join(sorted(p.stem for p in checkpoints_dir().glob("*.pt")))
             raise CheckpointError(f"{file}: no such checkpoint file; give a .pt path or a shipped model name "
-                                  f"({shipped}, b1)")
+                                  f"({', '.join(shipped_names())}, b1)")
         return cls(load_checkpoint(file), str(file))
 
     def predict(self, audio, observed_px, calibration: Calibration, sample_rate: int = SAMPLE_RATE_HZ) -> Prediction:

@@ -30,6 +30,9 @@ import time
 from pathlib import Path
 
 TRAINABLE = ("multimodal", "b2", "b3", "b4", "b5", "b6")
+B6_CONFIGS = ("default", "search")
+"""B6's `--config`: its hyper-parameters as searched on S, or searched again on this training split first (5-fold CV,
+`perception.models.b6.search`; minutes)."""
 
 
 def _error(msg: str) -> int:
@@ -113,7 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m perception.train", description=description_of(__doc__))
     p.add_argument("--data", required=True, type=Path, help="dataset folder (its train and val splits are used)")
     p.add_argument("--model", required=True, help=f"one of {', '.join(TRAINABLE)}")
-    p.add_argument("--config", default="default", help="default or paper (multimodal only)")
+    p.add_argument("--config", default="default",
+                   help="default or paper (multimodal only); b6: default or search (search its hyper-parameters by "
+                        "5-fold CV on the training split first)")
     p.add_argument("--out", required=True, type=Path, help="checkpoint file to write")
     p.add_argument("--recipe", default="ours", help="ours or paper (networks; the paper configuration: paper)")
     p.add_argument("--epochs", type=int, default=None, help="override the recipe's epoch count")
@@ -141,7 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.model not in TRAINABLE:
         return _error(f"--model {args.model!r} is not valid; choose one of {', '.join(TRAINABLE)} "
                       "(b1 needs no training)")
-    if args.config not in ("default", "paper"):
+    if args.model == "b6":
+        if args.config not in B6_CONFIGS:
+            return _error(f"--config {args.config!r} is not valid for b6; choose {' or '.join(B6_CONFIGS)}")
+    elif args.config not in ("default", "paper"):
         return _error(f"--config {args.config!r} is not valid; choose default or paper")
     if args.config == "paper" and args.model != "multimodal":
         return _error("--config paper exists for --model multimodal only")

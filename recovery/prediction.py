@@ -120,6 +120,12 @@ PREDICTORS: dict[str, Callable[[], EndPredictor]] = {SEARCH_ONLY: SearchOnlyPred
 """Predictors that need no checkpoint, by name; any other name goes to `perception.predictor`."""
 
 
+def default_model_for(sensors_preset: str) -> str:
+    """The shipped multimodal model for a scenario's sensor preset: 'ideal/multimodal' (trained on the paper's
+    ideal-sensor dataset) under `ideal`, DEFAULT_MODEL (trained under realistic sensors) otherwise."""
+    return f"ideal/{DEFAULT_MODEL}" if sensors_preset == "ideal" else DEFAULT_MODEL
+
+
 def load_predictor(name: str | None = None) -> EndPredictor:
     """The predictor called `name` (None: the shipped multimodal model).
 
@@ -131,5 +137,5 @@ def load_predictor(name: str | None = None) -> EndPredictor:
     return _load_model(name)
 
 
-__all__ = ["SEARCH_ONLY", "DEFAULT_MODEL", "PredictedEnd", "EndPredictor", "SearchOnlyPredictor", "ModelPredictor",
-           "PredictorUnavailable", "PREDICTORS", "load_predictor"]
+__all__ = ["SEARCH_ONLY", "DEFAULT_MODEL", "default_model_for", "PredictedEnd", "EndPredictor", "SearchOnlyPredictor",
+           "ModelPredictor", "PredictorUnavailable", "PREDICTORS", "load_predictor"]

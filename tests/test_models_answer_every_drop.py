@@ -19,7 +19,9 @@ from perception.predictor import Predictor
 from perception.vision.track_features import n_real_points
 from perception.vision.trajectory import observed_trajectory
 
-SHIPPED = ("b1", "b2", "b3", "b4", "b5", "b6", "multimodal")
+TRAINED = ("b2", "b3", "b4", "b5", "b6", "multimodal")
+SHIPPED = ("b1",) + TRAINED + tuple(f"ideal/{name}" for name in TRAINED)
+"""Every shipped model: B1, the default (realistic-sensor) set and the ideal-sensor set."""
 FS = 48000
 
 

@@ -283,6 +283,10 @@ def _run(module: str, *args: str) -> subprocess.CompletedProcess:
 def test_train_cli_user_errors_exit_2(tiny_dataset, tmp_path):
     for args, msg in ((["--model", "b9"], "--model 'b9' is not valid"),
                       (["--model", "b3", "--config", "paper"], "--config paper exists for --model multimodal only"),
+                      (["--model", "b3", "--config", "search"], "--config 'search' is not valid; choose default or "
+                                                                "paper"),
+                      (["--model", "b6", "--config", "paper"], "--config 'paper' is not valid for b6; choose default "
+                                                               "or search"),
                       (["--model", "b3", "--epochs", "0"], "--epochs must be at least 1")):
         r = _run("perception.train", "--data", str(tiny_dataset), "--out", str(tmp_path / "x.pt"), *args)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr

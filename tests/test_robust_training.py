@@ -191,8 +191,9 @@ def test_track_cut_flag(tiny_dataset):
 
 # --- old checkpoints, the full option set ---------------------------------------------------------------------------
 def test_shipped_checkpoints_predict_as_before_the_options(tiny_dataset):
-    """Predictions of the shipped networks on the tiny dataset equal those the code before the robust-training
-    options gave (tests/fixtures/shipped_predictions.json, written by that code), to 1 um."""
+    """Predictions of the shipped ideal-sensor networks (`checkpoints/ideal/`, the checkpoints shipped before the
+    options) on the tiny dataset equal those the code before the robust-training options gave
+    (tests/fixtures/shipped_predictions.json, written by that code), to 1 um."""
     from perception.data.feature_cache import stored_checksum
     from perception.learning.checkpoint import load_checkpoint, shipped_checkpoint
 
@@ -203,7 +204,7 @@ def test_shipped_checkpoints_predict_as_before_the_options(tiny_dataset):
         pytest.skip("the tiny dataset's drops changed (simulator edit): rewrite the fixture with the old code")
     obs = [ds.observation(i) for i in range(len(ds))]
     for name, ends in ref["end_xy_m"].items():
-        model = load_checkpoint(shipped_checkpoint(name))
+        model = load_checkpoint(shipped_checkpoint(f"ideal/{name}"))
         assert getattr(model, "quality", False) is False
         got = np.array([p.end_xy_m for p in model.predict_batch(obs, ds.calibration)])
         np.testing.assert_allclose(got, np.array(ends), atol=1e-6, err_msg=name)

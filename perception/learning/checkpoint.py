@@ -11,7 +11,9 @@ strings, bytes, lists and dicts only; no arbitrary code is unpickled on load):
 Loading a missing, truncated, foreign or unknown-model file raises `CheckpointError` naming the file and the problem.
 
 Shipped checkpoints live in the `checkpoints` package folder (found from an editable install and a wheel alike):
-`shipped_checkpoint("multimodal")`.
+`shipped_checkpoint("multimodal")`, the models trained under the bundled scenarios' `realistic` sensors (the default),
+and `shipped_checkpoint("ideal/multimodal")`, the models trained on the paper's ideal-sensor datasets, in
+`checkpoints/ideal/` (docs/results.md's ideal tables).
 """
 from __future__ import annotations
 
@@ -32,19 +34,42 @@ class CheckpointError(PerceptionError):
     """A checkpoint file is missing, unreadable, foreign, of another version, or of an unknown model."""
 
 
-def checkpoints_dir() -> Path:
-    """The folder of the shipped checkpoints (`checkpoints/` next to the other packages)."""
+CHECKPOINT_SETS = ("realistic", "ideal")
+"""The shipped sets: `realistic` (the folder itself; trained under the bundled scenarios' realistic sensors) and
+`ideal` (its `ideal/` folder; trained on the paper's ideal-sensor datasets)."""
+
+
+def checkpoints_dir(sensors: str = "realistic") -> Path:
+    """The folder of the shipped checkpoints trained under `sensors` (one of CHECKPOINT_SETS): `checkpoints/` next
+    to the other packages, or its `ideal/` folder."""
     import checkpoints
 
-    return Path(checkpoints.__file__).resolve().parent
+    if sensors not in CHECKPOINT_SETS:
+        raise CheckpointError(f"unknown checkpoint set {sensors!r}; valid: {', '.join(CHECKPOINT_SETS)}")
+    root = Path(checkpoints.__file__).resolve().parent
+    return root if sensors == "realistic" else root / sensors
+
+
+def shipped_names() -> list[str]:
+    """Every shipped checkpoint's name: 'multimodal', ... and 'ideal/multimodal', ..."""
+    names = sorted(p.stem for p in checkpoints_dir().glob("*.pt"))
+    return names + sorted(f"ideal/{p.stem}" for p in checkpoints_dir("ideal").glob("*.pt"))
+
+
+def split_shipped_name(name: str) -> tuple[str, str]:
+    """('realistic' or 'ideal', model name) of a shipped name such as 'b6' or 'ideal/b6'."""
+    head, sep, tail = str(name).partition("/")
+    return (head, tail) if sep and head in CHECKPOINT_SETS else ("realistic", str(name))
 
 
 def shipped_checkpoint(name: str) -> Path:
-    """Path of the shipped checkpoint of model `name` (e.g. 'multimodal')."""
-    path = checkpoints_dir() / f"{name}.pt"
+    """Path of the shipped checkpoint of model `name`: 'multimodal' (trained under realistic sensors) or
+    'ideal/multimodal' (trained on the ideal-sensor datasets)."""
+    sensors, model = split_shipped_name(name)
+    path = checkpoints_dir(sensors) / f"{model}.pt"
     if not path.is_file():
-        have = ", ".join(sorted(p.stem for p in checkpoints_dir().glob("*.pt"))) or "none"
-        raise CheckpointError(f"no shipped checkpoint {name!r} in {checkpoints_dir()}; shipped: {have}")
+        have = ", ".join(shipped_names()) or "none"
+        raise CheckpointError(f"no shipped checkpoint {name!r} in {checkpoints_dir(sensors)}; shipped: {have}")
     return path
 
 
