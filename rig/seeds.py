@@ -61,8 +61,9 @@ class SeedBlock:
 KINDS = ("dataset", "development", "evaluation", "lockbox", "demo", "ci", "tests")
 
 SEED_BLOCKS: tuple[SeedBlock, ...] = (
-    SeedBlock("S", 0, 50_000, "dataset", "dataset S (cube_30cm): train / val / test of every shipped model; "
-              "2284 seeds simulated for 1404 drops"),
+    SeedBlock("S", 0, 50_000, "dataset", "datasets S (cube_30cm_ideal) and SR (cube_30cm, realistic sensors): "
+              "train / val / test of the ideal-sensor and the default models; 2284 and 2243 seeds simulated for "
+              "1404 drops each"),
     SeedBlock("tests", 70_000, 80_000, "tests", "the test suite's tiny generated datasets (conftest: from 70000)"),
     SeedBlock("H", 100_000, 200_000, "dataset", "dataset H (cube_35cm), the paper's fine-tuning set"),
     SeedBlock("T", 200_000, 300_000, "dataset", "dataset T (prism_30cm), the paper's fine-tuning set"),
@@ -101,6 +102,20 @@ def block(name: str) -> SeedBlock:
         return _BY_NAME[name]
     except KeyError:
         raise SeedRegistryError(f"no seed block {name!r}; blocks: {', '.join(_BY_NAME)}") from None
+
+
+DATASETS_SHARING_A_BLOCK = {"SR": "S"}
+"""Datasets made from another dataset's block: SR is S's seeds under the realistic sensors (the same release
+disturbances, other rooms, noise, cameras and fingers), so it adds no seed to any block."""
+
+
+def dataset_block(name: str) -> SeedBlock:
+    """The block the dataset called `name` draws its seeds from: its own, or the one it shares.
+
+    Raises:
+        SeedRegistryError: no such block (the message lists them).
+    """
+    return block(DATASETS_SHARING_A_BLOCK.get(name, name))
 
 
 def blocks_of(seed: int) -> list[SeedBlock]:

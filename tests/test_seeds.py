@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from rig.seeds import SEED_BLOCKS, SeedBlock, SeedRegistryError, block, blocks_of, check_disjoint, markdown_table
+from rig.seeds import (SEED_BLOCKS, SeedBlock, SeedRegistryError, block, blocks_of, check_disjoint, dataset_block,
+                       markdown_table)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,9 +47,9 @@ def test_the_demo_and_the_regressions_use_blocks_no_dataset_uses():
 def test_every_documented_dataset_command_seeds_from_its_own_block():
     text = (ROOT / "docs" / "datasets.md").read_text()
     commands = re.findall(r"generate .*--seed (\d+)\s+--out data/(\w+)", text)
-    assert {name for _, name in commands} >= {"S", "H", "T", "U", "V", "W", "HL"}
+    assert {name for _, name in commands} >= {"S", "SR", "H", "T", "U", "V", "W", "HL"}
     for seed, name in commands:
-        assert int(seed) == block(name).start, f"data/{name}: --seed {seed}"
+        assert int(seed) == dataset_block(name).start, f"data/{name}: --seed {seed}"
 
 
 def test_docs_hold_the_registry_table():
