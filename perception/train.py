@@ -6,7 +6,8 @@
     python -m perception.train --data data/S --model multimodal --augment --modality-dropout 0.2 --quality-inputs \
         --out out/robust.pt                                     # trained for noisy audio and cut tracks
 
-Robust training (networks; all off by default, as the shipped checkpoints were trained): `--augment` trains on K
+Robust training (networks; all off by default; the default checkpoints used --augment --augment-variants 2, and
+--quality-inputs for the multimodal model, docs/results.md): `--augment` trains on K
 cached perturbed variants per drop (noise 10-60 dB below the impact peak, dead channels, gain/phase mismatch, lost
 frames, track noise, cut tracks: perception.learning.augment); `--modality-dropout P` hides the audio inputs of a
 fraction P of the training examples; `--quality-inputs` (multimodal) feeds the clip SNR, dead-channel count and
