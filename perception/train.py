@@ -221,9 +221,8 @@ def main(argv: list[str] | None = None) -> int:
             from perception.models import b6
             from perception.data.observation import ObservationDataset
 
-            model, info = b6.fit(ObservationDataset(args.data, "train"), ObservationDataset(args.data, "val"),
-                                 config=args.config, seed=args.seed)
             train_ds = ObservationDataset(args.data, "train")
+            model, info = b6.fit(train_ds, ObservationDataset(args.data, "val"), config=args.config, seed=args.seed)
             info = dict(info, dataset=str(args.data), sensors=dataset_sensor_preset(train_ds.drops.manifest),
                         seconds=time.perf_counter() - t0,
                         command="python -m perception.train " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
