@@ -39,7 +39,7 @@ import numpy as np
 
 from devices.arm import ExecutionResult, JointState, JointTrajectory, StopReason
 from devices.errors import DriverError
-from devices.torque import ExternalTorqueEstimator
+from devices.torque import estimator_for
 
 DEFAULT_EXTERNAL_TORQUE_LIMITS_NM = (3.0, 9.0, 3.5, 4.5, 1.5, 2.5, 1.0)
 """The Gen3's default per-joint thresholds on the estimated external torque (N·m), see the module docstring."""
@@ -111,18 +111,6 @@ class MonitorConfig:
         return ROBOT_EXTERNAL_TORQUE_LIMITS_NM[robot.name]
 
 
-_ESTIMATORS: dict[int, tuple] = {}
-
-
-def _estimator(envelope) -> ExternalTorqueEstimator:
-    """One estimator per robot description (it holds the description, so its id is not reused)."""
-    robot = envelope.robot
-    entry = _ESTIMATORS.get(id(robot))
-    if entry is None or entry[0] is not robot:
-        entry = _ESTIMATORS[id(robot)] = (robot, ExternalTorqueEstimator(robot))
-    return entry[1]
-
-
 class ExecutionMonitor:
     """Checks the measured states of one trajectory's execution (see the module docstring).
 
@@ -151,7 +139,7 @@ class ExecutionMonitor:
         self._al = trajectory.accelerations_rad_s2.tolist()
         lim = self.config.torque_limits_for(robot)
         self._tau_liml = None if lim is None else list(lim)
-        self._estimator = _estimator(envelope) if lim is not None else None
+        self._estimator = estimator_for(robot) if lim is not None else None
         self._peak = [-1.0] * 7 if lim is not None else None
         # The geometry of a state near a checked sample is skipped only where the samples were checked.
         self._skip_l1 = self.config.clearance_slack_m / envelope.reach_bound_m if trajectory.passed(envelope) else -1.0

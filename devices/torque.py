@@ -9,6 +9,11 @@ residual is the model's error (friction, the motors' own dynamics, a light paylo
 force at every joint between the base and the contact point. The Gen3 reports the joint torques of its torque sensors
 in its cyclic feedback; the PyBullet driver reports its motors' applied torques.
 
+`contact_wrench` turns a change of the external torque into the wrench of the force behind it at one frame: at
+rest, tau_measured = g(q) - J(q)^T w, with w the wrench (force, moment) the surroundings apply at the frame, so the
+external torque is -J^T w, solved for w in the least-squares sense (7 equations, 6 unknowns). Taken as the change
+between two estimates at (nearly) one pose, the model's own error cancels.
+
 The finger joints, which the arm's state does not carry, are held at `finger_m` in the model (the open position by
 default: the 2F-85's fingers weigh about 0.14 kg, so where they are moves the residual by a few mN·m).
 """
@@ -55,5 +60,27 @@ class ExternalTorqueEstimator:
         """(7,) measured minus model joint torque (N·m): the estimate of the external torque at each joint."""
         return np.asarray(tau_measured, dtype=float) - self.model_torque_nm(q, v, a)
 
+    def contact_wrench(self, q: np.ndarray, d_tau_nm: np.ndarray, frame: str) -> np.ndarray:
+        """(6,) wrench (force N, then moment N·m about the frame's origin, both in world axes) that the surroundings
+        apply at `frame` and that explains the change `d_tau_nm` (7,) of the external-torque estimate (`external_nm`)
+        at rest at `q` (7,) rad (see the module docstring). A push up on the frame gives a positive force z."""
+        fid = self._kin.frame_id(frame)
+        q_pin = self._to_pin.convert(np.asarray(q, dtype=float))
+        J = pin.computeFrameJacobian(self._model, self._data, q_pin, fid,
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, self._iv]
+        wrench, *_ = np.linalg.lstsq(J.T, -np.asarray(d_tau_nm, dtype=float), rcond=None)
+        return wrench
 
-__all__ = ["ExternalTorqueEstimator"]
+
+_ESTIMATORS: dict[int, tuple[RobotDescription, ExternalTorqueEstimator]] = {}
+
+
+def estimator_for(robot: RobotDescription) -> ExternalTorqueEstimator:
+    """One shared estimator per robot description (it holds the description, so its id is not reused)."""
+    entry = _ESTIMATORS.get(id(robot))
+    if entry is None or entry[0] is not robot:
+        entry = _ESTIMATORS[id(robot)] = (robot, ExternalTorqueEstimator(robot))
+    return entry[1]
+
+
+__all__ = ["ExternalTorqueEstimator", "estimator_for"]

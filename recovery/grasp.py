@@ -13,6 +13,15 @@ lowest point `recovery.grasp_clearance_m` above the table), closes with at most 
 `recovery.lift_height_m`. Verification is the driver's: the fingers stalled on an object after the close and still
 after the lift (`GripperState.holding`, the real gripper's "object detected"). A failed attempt opens the fingers,
 goes back up and raises `GraspFailed`.
+
+A wedge is not lifted. Pads closing on faces that lean (the prism lying on one of its long faces, closed across its
+sloping face) squeeze the object down into the table, and the table pushes the gripper up by a large part of the grip
+force; lifting then drags the object over the table (the execution monitor stops it on the external torque) or lets it
+squirt out. Where the driver measures joint torques, the change of the contact wrench at the grasp frame over the
+close (`devices.torque`, one pose, so the model's error cancels) tells it: an upward push above
+`WEDGE_PUSH_FRACTION` of `recovery.grasp_force_n` opens the fingers, goes back up and closes along the other edge
+direction (for a prism lying on a long face, across its two parallel end faces); if that one pushes too, the attempt
+fails.
 """
 from __future__ import annotations
 
@@ -84,6 +93,11 @@ DESCENT_MAX_DRIFT_M = 0.01
 the object and lifts it. The IK answers of a chain are solved one from the other, but where the solver falls back to
 another seed they lie on different branches, and the joint motion between them sweeps the fingers around (or into
 the table next to) the object."""
+WEDGE_PUSH_FRACTION = 0.25
+"""Largest upward push of the close on the gripper, as a fraction of the grip force cap, before the grasp counts as a
+wedge (see the module docstring). On the PyBullet rig (`recovery.grasp_force_n` 40 N; demo seeds 1000000-1000007
+of `cube_30cm_ideal` and `prism_30cm_ideal`, ci seeds 1010000-1010015 of `prism_30cm_ideal`) closes on vertical
+faces pushed up by at most 6.3 N, closes across the prism's sloping face by 14.4-81 N: 10 N lies between."""
 PATH_CHECK_STRIDE = 10
 """Every this many samples of a planned descent or lift is checked for drift (1 ms samples)."""
 
@@ -165,31 +179,66 @@ def _settled_gripper_state(ctx: RecoveryContext):
     return state
 
 
+def squeeze_push_n(ctx: RecoveryContext, before, after) -> float | None:
+    """Upward force (N) that the close added on the grasp frame, from the measured joint states `before` and
+    `after` it (the arm at rest at one pose), or None where the driver measures no joint torques."""
+    if before.torques_nm is None or after.torques_nm is None:
+        return None
+    from devices.torque import estimator_for
+
+    robot = ctx.driver.robot
+    est = estimator_for(robot)
+    ext = [est.external_nm(s.positions_rad, s.velocities_rad_s, np.zeros(7), s.torques_nm) for s in (before, after)]
+    return float(est.contact_wrench(after.positions_rad, ext[1] - ext[0], robot.grasp_frame)[2])
+
+
 def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspResult:
-    """One grasp attempt on the centred object.
+    """One grasp attempt on the centred object: along the first edge direction that has a pose, and along the other
+    one if the first close squeezes a wedge (see the module docstring).
 
     Raises:
         TargetUnreachable: no top-down grasp pose at the object for either edge yaw (reason "out_of_reach").
-        GraspFailed: the fingers closed on nothing, or the object slipped during the lift.
+        GraspFailed: the fingers closed on nothing, the object slipped during the lift, or both closing directions
+            squeeze a wedge (or the second has no pose).
     """
     cfg = ctx.config
     xy = np.asarray(sighting.xy_m, dtype=float)
     edge = edge_yaw_rad(sighting, ctx.tracker, ctx.rest_height_m)
     yaws = candidate_yaws(edge, ctx.kinematics.grasp_yaw(ctx.driver.joint_state().positions_rad))
-    yaw, tilt, z, q_pre, q_grasp, q_lift = _solve_grasp_poses(ctx, xy, yaws)
-    ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="approach", xyz_m=[xy[0], xy[1], z],
-                 yaw_deg=float(np.degrees(yaw)), edge_yaw_deg=float(np.degrees(edge)),
-                 tilt_deg=float(np.degrees(tilt)))
-    ctx.driver.open_gripper()
-    ctx.mover.move_to(q_pre, purpose="pre_grasp")
-    ctx.mover.move_to(q_grasp, purpose="descend")
-    state = ctx.driver.close_gripper(cfg.grasp_force_n)
-    ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="closed", width_m=state.width_m, holding=state.holding)
-    if not state.holding:
+    poses = _solve_grasp_poses(ctx, xy, yaws)
+    for closing in (1, 2):
+        yaw, tilt, z, q_pre, q_grasp, q_lift = poses
+        ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="approach", xyz_m=[xy[0], xy[1], z],
+                     yaw_deg=float(np.degrees(yaw)), edge_yaw_deg=float(np.degrees(edge)),
+                     tilt_deg=float(np.degrees(tilt)), closing=closing)
+        ctx.driver.open_gripper()
+        ctx.mover.move_to(q_pre, purpose="pre_grasp")
+        ctx.mover.move_to(q_grasp, purpose="descend")
+        before = ctx.driver.joint_state()
+        state = ctx.driver.close_gripper(cfg.grasp_force_n)
+        push = squeeze_push_n(ctx, before, ctx.driver.joint_state())
+        ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="closed", width_m=state.width_m,
+                     holding=state.holding, push_n=push)
+        if not state.holding:
+            ctx.driver.open_gripper()
+            ctx.mover.move_to(q_pre, purpose="retreat")
+            raise GraspFailed(f"attempt {attempt}: the fingers closed to {1000 * state.width_m:.1f} mm without "
+                              f"stalling on the object at ({xy[0]:.3f}, {xy[1]:.3f}) m")
+        limit = WEDGE_PUSH_FRACTION * cfg.grasp_force_n
+        if push is None or push <= limit:
+            break
+        ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="wedge", push_n=push, limit_n=limit)
         ctx.driver.open_gripper()
         ctx.mover.move_to(q_pre, purpose="retreat")
-        raise GraspFailed(f"attempt {attempt}: the fingers closed to {1000 * state.width_m:.1f} mm without "
-                          f"stalling on the object at ({xy[0]:.3f}, {xy[1]:.3f}) m")
+        message = (f"attempt {attempt}: closing at yaw {np.degrees(yaw):.1f} deg pushed the gripper up by "
+                   f"{push:.1f} N (more than {limit:.1f} N): the pads squeeze a wedge")
+        if closing == 2:
+            raise GraspFailed(message + ", along both edge directions")
+        other = [y for y in yaws if y != yaw] or [yaw + np.pi / 2]
+        try:
+            poses = _solve_grasp_poses(ctx, xy, other)
+        except TargetUnreachable as exc:
+            raise GraspFailed(message + f", and the other edge direction has no grasp pose ({exc})") from None
     ctx.mover.move_to(q_lift, purpose="lift")
     after = _settled_gripper_state(ctx)
     ctx.log.emit("verify", ctx.now_s, attempt=attempt, holding=after.holding, width_m=after.width_m,
@@ -201,4 +250,4 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
     return GraspResult(np.array([xy[0], xy[1], z]), yaw, float(after.width_m), tilt)
 
 
-__all__ = ["GraspResult", "edge_yaw_rad", "candidate_yaws", "grasp_once"]
+__all__ = ["GraspResult", "WEDGE_PUSH_FRACTION", "edge_yaw_rad", "candidate_yaws", "squeeze_push_n", "grasp_once"]

@@ -76,11 +76,13 @@ class ModelPredictor(EndPredictor):
     Args:
         model: a loaded `perception.predictor.Predictor` (anything with `name` and
             `predict(audio, observed_px, calibration)` returning `trajectory_px` (135, 2) and `end_xy_m` (2,)).
+        name: what reports, plots and logs call it (default: the model's own name); `load_predictor` passes the
+            shipped name it was asked for, so that 'ideal/multimodal' is not reported as the default 'multimodal'.
     """
 
-    def __init__(self, model):
+    def __init__(self, model, name: str | None = None):
         self.model = model
-        self.name = str(getattr(model, "name", DEFAULT_MODEL))
+        self.name = str(name) if name is not None else str(getattr(model, "name", DEFAULT_MODEL))
 
     def predict(self, observation: DropObservation) -> PredictedEnd:
         if observation.observed_px is None or observation.audio is None:
@@ -111,9 +113,18 @@ def _load_model(name: str | None) -> EndPredictor:
     from perception.errors import PerceptionError
 
     try:
-        return ModelPredictor(Predictor.load(path))
+        return ModelPredictor(Predictor.load(path), name=_reported_name(name))
     except (PerceptionError, OSError, ValueError, KeyError, RuntimeError) as exc:
         raise PredictorUnavailable(f"predictor {name or DEFAULT_MODEL!r} could not be loaded: {exc}") from None
+
+
+def _reported_name(name: str | None) -> str | None:
+    """The shipped name a model was loaded by ('multimodal', 'ideal/b6'), or None for a checkpoint path (the model's
+    own name is used then)."""
+    from perception.learning.checkpoint import shipped_names
+
+    key = DEFAULT_MODEL if name is None else str(name)
+    return key if key in shipped_names() else None
 
 
 PREDICTORS: dict[str, Callable[[], EndPredictor]] = {SEARCH_ONLY: SearchOnlyPredictor}

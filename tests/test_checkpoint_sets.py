@@ -65,3 +65,11 @@ def test_the_training_record_names_the_dataset_sensors():
     assert dataset_sensor_preset({"scenario": {"sensors": {"preset": "realistic"}}}) == "realistic"
     assert dataset_sensor_preset({"scenario": {"name": "cube_30cm"}}) == "ideal"     # made before the section
     assert dataset_sensor_preset({}) == "ideal"
+
+
+def test_the_recovery_reports_which_set_a_shipped_model_came_from():
+    from recovery.prediction import load_predictor
+
+    assert load_predictor("ideal/multimodal").name == "ideal/multimodal"
+    assert load_predictor().name == "multimodal" and load_predictor("b6").name == "b6"
+    assert load_predictor(str(shipped_checkpoint("ideal/b3"))).name == "b3"      # a path: the model's own name

@@ -48,6 +48,37 @@ def test_the_model_torque_is_bullets_inverse_dynamics(world):
     assert np.allclose(est.external_nm(q, v, a, ours), 0.0, atol=1e-12)
 
 
+def test_the_contact_wrench_is_the_force_pushed_on_the_grasp_frame(world):
+    """A known force applied by Bullet at the grasp frame while the arm holds still, read back from the change of the
+    external-torque estimate (`contact_wrench`): force to 0.05 N (Bullet's constraint solver leaves up to 0.02 N at
+    these poses; a wrong sign, axis or frame is off by newtons), no moment about the frame's origin."""
+    world.reset(SEEDS[11])
+    world.release()
+    world.scene.place_object([-0.5, -0.5, 0.015], [0, 0, 0, 1])          # the cube out of the way
+    robot, arm = world.robot, world.arm
+    est = ExternalTorqueEstimator(robot)
+    link = arm.link_index[robot.grasp_frame]
+    with PyBulletDriver(world) as driver:
+        for k, (xy, yaw, force) in enumerate([((0.50, 0.10), 0.3, (3.0, -4.0, 20.0)),
+                                              ((0.40, -0.20), -1.0, (-15.0, 5.0, -8.0))]):
+            q = solve_grasp_pose(robot, [xy[0], xy[1], 0.15], yaw, current_q=driver.joint_state().positions_rad).q
+            MotionPlanner(robot).move_to(driver, q)
+            driver.wait(0.5)
+            before = driver.joint_state()
+            for _ in range(1000):                                 # 1 s: the motors settle under the load
+                at = arm.link_pose(robot.grasp_frame)[:3, 3]
+                pb.applyExternalForce(arm.body_id, link, force, at.tolist(), pb.WORLD_FRAME,
+                                      physicsClientId=arm._cid)
+                pb.stepSimulation(physicsClientId=arm._cid)
+            after = driver.joint_state()
+            ext = [est.external_nm(st.positions_rad, st.velocities_rad_s, np.zeros(7), st.torques_nm)
+                   for st in (before, after)]
+            wrench = est.contact_wrench(after.positions_rad, ext[1] - ext[0], robot.grasp_frame)
+            assert np.allclose(wrench[:3], force, atol=0.05), (k, wrench)
+            assert np.allclose(wrench[3:], 0.0, atol=0.01), (k, wrench)
+            driver.wait(0.3)                                      # the load gone, the next pose starts at rest
+
+
 def _push_into_table(world, seed, xy, monitor):
     """From 10 cm above `xy`, a straight descent to 6 cm below the table top (the trajectory would go through it).
     The plan check is skipped and the monitor's workspace box lowered, so that only the monitor's table clearance

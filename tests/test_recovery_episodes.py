@@ -91,6 +91,33 @@ def test_leaning_grasps_reach_the_unreachable_drops():
             assert approach[-1].data["tilt_deg"] > 0.0
 
 
+def test_a_prism_squeezed_across_its_sloping_face_is_grasped_across_its_ends():
+    """The prism lying on a long face: the first close (across the sloping face) pushes the gripper up by far more
+    than the wedge limit, so it is let go and grasped along the other edge, where the push is near zero; the lift
+    then completes (no external-torque stop) and the simulator confirms the held prism. CI[1] and CI[2] are such
+    drops; CI[0] is grasped at the first close."""
+    from recovery.grasp import WEDGE_PUSH_FRACTION
+
+    sc = load_scenario("prism_30cm_ideal")
+    limit = WEDGE_PUSH_FRACTION * sc.recovery.grasp_force_n
+    with TrialRunner(sc, load_predictor("search-only")) as runner:
+        for seed, wedges in ((CI[1], 1), (CI[2], 1), (CI[0], 0)):
+            r = runner.run(seed)
+            _assert_safe(r)
+            assert r.outcome == "grasped", f"seed {seed}: {r.reason} {r.extra['message']}"
+            assert r.held_height_m > runner.rest_height_m + 0.5 * sc.recovery.lift_height_m
+            grasp = [e.data for e in r.recovery.events if e.name == "grasp"]
+            pushes = [g["push_n"] for g in grasp if g["phase"] == "closed"]
+            assert sum(g["phase"] == "wedge" for g in grasp) == wedges, pushes
+            assert all(p > 1.4 * limit for p in pushes[:-1]) and abs(pushes[-1]) < 0.3 * limit, pushes
+            yaws = [g["yaw_deg"] for g in grasp if g["phase"] == "approach"]
+            if wedges:
+                turn = abs(yaws[-1] - yaws[-2]) % 180.0
+                assert abs(min(turn, 180.0 - turn) - 90.0) < 1.0
+            lifts = [e.data for e in r.recovery.events if e.name == "move" and e.data["purpose"] == "lift"]
+            assert len(lifts) == 1 and lifts[0]["completed"]
+
+
 def test_the_same_seed_gives_the_same_episode():
     sc = load_scenario("cube_30cm_ideal")
     with TrialRunner(sc, load_predictor("search-only")) as runner:

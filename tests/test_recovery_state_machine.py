@@ -2,8 +2,10 @@
 
 `FakeArm` is a complete `ArmDriver` that lives in the tests only: trajectories jump to their last sample (the clock
 advances by their duration), the wrist camera renders a red square where the test put the object (projected through
-the camera's pose from forward kinematics), and the gripper holds or not as the test scripts it. The recovery code runs
-unchanged on top (real IK, real Ruckig planning, real envelope checks).
+the camera's pose from forward kinematics), and the gripper holds or not as the test scripts it. Its motors hold the
+rigid-body model's gravity torques, and a close may push the gripper up (a wedge), which the joint torques then show
+as the Jacobian transpose of that force says. The recovery code runs unchanged on top (real IK, real Ruckig
+planning, real envelope checks).
 """
 from __future__ import annotations
 
@@ -28,14 +30,18 @@ CUBE = 0.03
 class FakeArm(ArmDriver):
     """A kinematic arm with a scripted gripper and a synthetic wrist camera (see the module docstring)."""
 
-    def __init__(self, robot, object_xy, q0, grasp_results=(True,)):
+    def __init__(self, robot, object_xy, q0, grasp_results=(True,), pushes_n=(), torques=True):
         super().__init__(robot, SafetyEnvelope(robot))
         self.object_xy = np.asarray(object_xy, dtype=float)
         self.q = np.asarray(q0, dtype=float)
         self.t = 3.0
         self.grasp_results = list(grasp_results)
+        self.pushes_n = list(pushes_n)          # upward force on the grasp frame after close k (N); 0 past the end
+        self.torques = torques                  # False: a driver that measures no joint torques
+        self.tau = np.zeros(7)
         self.closes = 0
         self.closed = False
+        self.yaws_closed = []
         r = robot
         self.intr = Intrinsics(r.camera_width, r.camera_height, r.camera_fx, r.camera_fy, r.camera_cx,
                                r.camera_cy).scaled(320, 240)
@@ -47,7 +53,12 @@ class FakeArm(ArmDriver):
         pass
 
     def joint_state(self):
-        return JointState(self.t, self.q, np.zeros(7))
+        if not self.torques:
+            return JointState(self.t, self.q, np.zeros(7))
+        from devices.torque import estimator_for
+
+        gravity = estimator_for(self.robot).model_torque_nm(self.q, np.zeros(7), np.zeros(7))
+        return JointState(self.t, self.q, np.zeros(7), gravity + self.tau)
 
     def _execute(self, trajectory, on_state):
         self.q = np.array(trajectory.positions_rad[-1])
@@ -60,11 +71,23 @@ class FakeArm(ArmDriver):
 
     def open_gripper(self):
         self.closed = False
+        self.tau = np.zeros(7)
         return self.gripper_state()
 
     def close_gripper(self, force_n=None):
+        import pinocchio as pin
+
+        from robots.kinematics import arm_kinematics
+
         self.closed = True
         self.holding = self.grasp_results[min(self.closes, len(self.grasp_results) - 1)]
+        push = self.pushes_n[self.closes] if self.closes < len(self.pushes_n) else 0.0
+        kin = arm_kinematics(self.robot)
+        J = pin.computeFrameJacobian(kin.model, kin.data, kin.to_pin(self.q, self.robot.finger_open_m),
+                                     kin.frame_id(self.robot.grasp_frame),
+                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, kin.v_index]
+        self.tau = -J.T @ np.array([0.0, 0.0, push, 0.0, 0.0, 0.0])   # at rest: tau = g(q) - J^T w
+        self.yaws_closed.append(Kinematics(self.robot, self.envelope).grasp_yaw(self.q))
         self.closes += 1
         return self.gripper_state()
 
@@ -97,8 +120,8 @@ def _release_q(robot):
     return solve_view_pose(robot, [0.5, 0.0], 0.45, current_q=robot.drop_seed_q).q
 
 
-def _episode(robot, object_xy, grasp_results=(True,), config=RecoveryConfig()):
-    arm = FakeArm(robot, object_xy, _release_q(robot), grasp_results)
+def _episode(robot, object_xy, grasp_results=(True,), config=RecoveryConfig(), **arm_options):
+    arm = FakeArm(robot, object_xy, _release_q(robot), grasp_results, **arm_options)
     cam = PinholeCamera(arm.intr, look_down_pose([0.5, 0.0, 0.45]))
     from perception.data.observation import Calibration
 
@@ -140,6 +163,48 @@ def test_two_failed_grasps_ask_for_help_and_park(gen3):
     assert np.linalg.norm(out.location_xy_m - [0.45, -0.05]) < 2e-3
     assert log.names()[-4:] == ["ask_for_help", "move", "park", "done"]
     assert _q_near(gen3, arm.q, gen3.home_q)
+
+
+def _turn_deg(a, b):
+    """|a - b| modulo 180 deg (the gripper is symmetric), in [0, 90]."""
+    d = abs(np.degrees(a - b)) % 180.0
+    return min(d, 180.0 - d)
+
+
+def test_a_wedge_is_let_go_and_grasped_along_the_other_edge(gen3):
+    """A close that pushes the gripper up by 30 N (more than a quarter of the 40 N grip) is not lifted: the fingers
+    open, the arm goes back up and closes again turned by 90 degrees, and that grasp is lifted."""
+    arm, out, log = _episode(gen3, [0.45, -0.05], pushes_n=(30.0, 0.5))
+    assert out.outcome == "grasped" and out.grasp_attempts == 1 and arm.closes == 2
+    closed = [e.data for e in log.events if e.name == "grasp" and e.data.get("phase") == "closed"]
+    assert [round(c["push_n"], 6) for c in closed] == [30.0, 0.5]          # the fake's forces, recovered
+    wedge = [e.data for e in log.events if e.name == "grasp" and e.data.get("phase") == "wedge"]
+    assert len(wedge) == 1 and wedge[0]["limit_n"] == pytest.approx(10.0)
+    assert abs(_turn_deg(arm.yaws_closed[0], arm.yaws_closed[1]) - 90.0) < 1.0
+    moves = [e.data["purpose"] for e in log.events if e.name == "move"]
+    assert moves.count("lift") == 1
+    first_close = moves.index("descend")
+    assert moves[first_close + 1:first_close + 4] == ["retreat", "pre_grasp", "descend"]
+    assert _turn_deg(out.grasp.yaw_rad, arm.yaws_closed[1]) < 1.0          # the grasp reported is the second
+
+
+def test_a_wedge_along_both_edges_is_never_lifted(gen3):
+    arm, out, log = _episode(gen3, [0.45, -0.05], pushes_n=(30.0,) * 8)
+    assert (out.outcome, out.reason) == ("asked_for_help", "grasp_failed")
+    assert arm.closes == 4                                   # two attempts, each along both edge directions
+    moves = [e.data["purpose"] for e in log.events if e.name == "move"]
+    assert "lift" not in moves
+    assert "wedge" in out.message and "both edge directions" in out.message
+    assert _q_near(gen3, arm.q, gen3.home_q)
+
+
+def test_a_push_just_under_the_limit_is_lifted_and_no_torques_means_no_wedge_check(gen3):
+    arm, out, log = _episode(gen3, [0.45, -0.05], pushes_n=(9.9,))
+    assert out.outcome == "grasped" and arm.closes == 1
+    arm, out, log = _episode(gen3, [0.45, -0.05], pushes_n=(30.0,), torques=False)
+    assert out.outcome == "grasped" and arm.closes == 1
+    closed = [e.data for e in log.events if e.name == "grasp" and e.data.get("phase") == "closed"]
+    assert closed[0]["push_n"] is None
 
 
 def test_the_search_finds_an_object_off_the_first_view(gen3):
