@@ -241,6 +241,12 @@ def generate_lockbox(name: str, out=None, workers: int | None = None, *, registr
                            "code_fingerprint": manifest.get("code_fingerprint"),
                            "git_commit": manifest.get("software", {}).get("git_commit"), **digests},
              "scored": None}
+    # Read again: the generation takes hours, and another lockbox may have been generated or scored meanwhile (its
+    # record must not be overwritten with the registry as it was when this one started).
+    reg = read_registry(registry)
+    if name in reg["lockboxes"]:
+        raise LockboxError(f"lockbox {name!r} was recorded by another process while this one generated it; "
+                           f"{out} was left as it is, the registry's record kept")
     reg["lockboxes"][name] = entry
     write_registry(reg, registry)
     return entry

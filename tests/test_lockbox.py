@@ -79,6 +79,29 @@ def test_generate_marks_and_records(made, capsys):
     assert registry.read_bytes() == before and not (folder.parent / "again").exists()
 
 
+def test_a_record_written_while_a_lockbox_generates_is_kept(made, tmp_path, monkeypatch):
+    """Another lockbox scored while this one was being generated (hours, on the real ones): both records stay."""
+    folder, registry = made
+    reg = tmp_path / "lockbox.json"
+    shutil.copy(registry, reg)
+    import datagen.generate
+
+    real_generate = datagen.generate.generate
+
+    def generate_while_another_is_scored(*args, **kwargs):
+        r = lockbox.read_registry(reg)
+        r["lockboxes"]["tiny"]["scored"] = {"state": "complete", "utc": "meanwhile"}
+        lockbox.write_registry(r, reg)
+        return real_generate(*args, **kwargs)
+
+    monkeypatch.setattr("datagen.generate.generate", generate_while_another_is_scored)
+    lockbox.generate_lockbox("other", tmp_path / "other", workers=1, registry=reg, specs=SPECS, progress=False,
+                             log=lambda msg: None)
+    after = lockbox.read_registry(reg)["lockboxes"]
+    assert after["tiny"]["scored"] == {"state": "complete", "utc": "meanwhile"}
+    assert after["other"]["generated"]["count"] == 3 and after["other"]["scored"] is None
+
+
 def test_a_plain_generate_cannot_extend_a_lockbox(made):
     from datagen.generate import GenerationConflict, generate
 
