@@ -65,8 +65,10 @@ SEED_BLOCKS: tuple[SeedBlock, ...] = (
               "train / val / test of the ideal-sensor and the default models; 2284 and 2243 seeds simulated for "
               "1404 drops each"),
     SeedBlock("tests", 70_000, 80_000, "tests", "the test suite's tiny generated datasets (conftest: from 70000)"),
-    SeedBlock("H", 100_000, 200_000, "dataset", "dataset H (cube_35cm), the paper's fine-tuning set"),
-    SeedBlock("T", 200_000, 300_000, "dataset", "dataset T (prism_30cm), the paper's fine-tuning set"),
+    SeedBlock("H", 100_000, 200_000, "dataset", "datasets H (cube_35cm_ideal), the paper's fine-tuning set, and HR "
+              "(cube_35cm, realistic sensors)"),
+    SeedBlock("T", 200_000, 300_000, "dataset", "datasets T (prism_30cm_ideal), the paper's fine-tuning set, and TR "
+              "(prism_30cm, realistic sensors)"),
     SeedBlock("HL", 300_000, 400_000, "evaluation", "HL: 800 cube_35cm drops scoring fine-tuning on H"),
     SeedBlock("recovery_dev", 500_000, 600_000, "development",
               "closed-loop development of the recovery (500000-500099: the top-down-only runs)"),
@@ -104,9 +106,9 @@ def block(name: str) -> SeedBlock:
         raise SeedRegistryError(f"no seed block {name!r}; blocks: {', '.join(_BY_NAME)}") from None
 
 
-DATASETS_SHARING_A_BLOCK = {"SR": "S"}
-"""Datasets made from another dataset's block: SR is S's seeds under the realistic sensors (the same release
-disturbances, other rooms, noise, cameras and fingers), so it adds no seed to any block."""
+DATASETS_SHARING_A_BLOCK = {"SR": "S", "HR": "H", "TR": "T"}
+"""Datasets made from another dataset's block: SR, HR and TR are S's, H's and T's seeds under the realistic sensors
+(the same release disturbances, other rooms, noise, cameras and fingers), so they add no seed to any block."""
 
 
 def dataset_block(name: str) -> SeedBlock:
