@@ -94,7 +94,8 @@ def test_table2_mode_adapts_every_model_on_the_same_folds(tiny_dataset, tiny_che
     ev = evaluate(ObservationDataset(tiny_dataset, None), load_models(find_checkpoints(tiny_checkpoints)), 0.30,
                   0.015, progress=False)["report"]["models"]
     for name, m in rep["models"].items():
-        assert m["zero_shot"]["tde_cm_mean"] == pytest.approx(ev[name]["tde_cm_mean"], abs=1e-6)
+        # float32 networks, run in two processes that may use other thread counts: equal to a few float32 ulps
+        assert m["zero_shot"]["tde_cm_mean"] == pytest.approx(ev[name]["tde_cm_mean"], rel=1e-6, abs=1e-6)
         assert m["zero_shot"]["task_success_rate"] == pytest.approx(ev[name]["task_success_rate"])
         if name != "multimodal":
             assert m["p_value_vs_multimodal"]["zero_shot"] == pytest.approx(ev[name]["p_value_vs_multimodal"],
