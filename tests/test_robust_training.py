@@ -193,21 +193,26 @@ def test_track_cut_flag(tiny_dataset):
 def test_shipped_checkpoints_predict_as_before_the_options(tiny_dataset):
     """Predictions of the shipped ideal-sensor networks (`checkpoints/ideal/`, the checkpoints shipped before the
     options) on the tiny dataset equal those the code before the robust-training options gave
-    (tests/fixtures/shipped_predictions.json, written by that code), to 1 um."""
+    (tests/fixtures/shipped_predictions.json, written by that code), to 1 um.
+
+    Where the tiny dataset's drops are no longer those the fixture was written from (a simulator edit, or newer
+    numeric libraries: on 2026-12-21 the same code gave drops whose checksums differ, and predictions that moved by
+    at most 59 um, B4's), the bound is 0.5 mm: still far below what a change of the models' inputs or code moves
+    (centimetres)."""
     from perception.data.feature_cache import stored_checksum
     from perception.learning.checkpoint import load_checkpoint, shipped_checkpoint
 
     ref = json.loads(FIXTURE.read_text())
     ds = ObservationDataset(tiny_dataset)
     assert [int(s) for s in ds.seeds] == ref["seeds"]
-    if [stored_checksum(ds.subset.drop_path(s)) for s in ds.seeds] != ref["checksums"]:
-        pytest.skip("the tiny dataset's drops changed (simulator edit): rewrite the fixture with the old code")
+    same_drops = [stored_checksum(ds.subset.drop_path(s)) for s in ds.seeds] == ref["checksums"]
+    tolerance_m = 1e-6 if same_drops else 5e-4
     obs = [ds.observation(i) for i in range(len(ds))]
     for name, ends in ref["end_xy_m"].items():
         model = load_checkpoint(shipped_checkpoint(f"ideal/{name}"))
         assert getattr(model, "quality", False) is False
         got = np.array([p.end_xy_m for p in model.predict_batch(obs, ds.calibration)])
-        np.testing.assert_allclose(got, np.array(ends), atol=1e-6, err_msg=name)
+        np.testing.assert_allclose(got, np.array(ends), atol=tolerance_m, err_msg=name)
 
 
 def test_training_with_every_option_completes_and_round_trips(tiny_dataset, tmp_path):
