@@ -206,6 +206,7 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
     edge = edge_yaw_rad(sighting, ctx.tracker, ctx.rest_height_m)
     yaws = candidate_yaws(edge, ctx.kinematics.grasp_yaw(ctx.driver.joint_state().positions_rad))
     poses = _solve_grasp_poses(ctx, xy, yaws)
+    limit = WEDGE_PUSH_FRACTION * cfg.grasp_force_n
     for closing in (1, 2):
         yaw, tilt, z, q_pre, q_grasp, q_lift = poses
         ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="approach", xyz_m=[xy[0], xy[1], z],
@@ -224,7 +225,6 @@ def grasp_once(ctx: RecoveryContext, sighting: Sighting, attempt: int) -> GraspR
             ctx.mover.move_to(q_pre, purpose="retreat")
             raise GraspFailed(f"attempt {attempt}: the fingers closed to {1000 * state.width_m:.1f} mm without "
                               f"stalling on the object at ({xy[0]:.3f}, {xy[1]:.3f}) m")
-        limit = WEDGE_PUSH_FRACTION * cfg.grasp_force_n
         if push is None or push <= limit:
             break
         ctx.log.emit("grasp", ctx.now_s, attempt=attempt, phase="wedge", push_n=push, limit_n=limit)
