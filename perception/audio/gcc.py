@@ -9,7 +9,8 @@ Input (7, N) float32 full-scale audio at 48 kHz (an `Observation`'s audio). Step
 
 1. Alignment: the microphones are not synchronised with the cameras and the recording starts a random time before
    the release, so the clip is cropped to `window_s` starting `pre_onset_s` before the first impact found in the
-   audio itself (`onset_sample`; the clip start when none is found).
+   audio itself (`onset_sample`; the clip start when none is found), not counting the gripper's release click
+   (`reject_release_click`, `perception.audio.release_click`).
 2. Frames of `frame` samples every `hop` samples. Per frame and channel: log10 of the frame's energy after a 1 kHz
    high-pass (the impacts; the room's low modes and the motor hum removed), relative to the window's noise floor
    (its 20th-percentile frame), in decades.
@@ -60,6 +61,7 @@ class GccConfig:
     onset_db: float = 15.0
     gate_db: float = 10.0
     max_freq_hz: float = 16000.0
+    reject_release_click: bool = True
 
     def __post_init__(self) -> None:
         if self.frame < 2 * self.max_lag + 2 or self.hop < 1 or self.window_s * self.sample_rate < self.frame:
@@ -87,6 +89,8 @@ class GccConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "GccConfig":
+        data = dict(data)
+        data.setdefault("reject_release_click", False)     # saved before the rule existed
         return cls(**data)
 
     def hash(self) -> str:
@@ -103,8 +107,10 @@ def onset_sample(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | No
     """Index of the crop's first sample: `pre_onset_s` before the first impact found in the audio (>= 0).
 
     The first impact is the first 1 ms frame of the high-passed channel mean whose energy is `onset_db` above the
-    clip's noise floor (its 20th-percentile frame); the clip start when no frame is. `clip`: the clip's
-    `HighpassedClip` (shares the filtered mean with other features), or None.
+    clip's noise floor (its 20th-percentile frame); the clip start when no frame is. With `reject_release_click`, when
+    the bounce peak picker's leading peaks are a release click (`perception.audio.release_click`), the search starts
+    `pre_onset_s` before the first peak after them. `clip`: the clip's `HighpassedClip` (shares the filtered mean with
+    other features), or None.
     """
     n_total = np.shape(audio)[-1]
     hp = _clip_for(audio, config, clip).mono_causal(config.highpass_hz)
@@ -114,10 +120,25 @@ def onset_sample(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | No
     energy = np.einsum("ij,ij->i", frames, frames) / step + 1e-30
     floor = np.percentile(energy, 20.0)
     above = np.flatnonzero(10.0 * np.log10(energy / floor) > config.onset_db)
+    if config.reject_release_click and len(above):
+        above = above[above >= _first_impact_frame(audio, config, clip)]
     if len(above) == 0:
         return 0
     start = int(above[0] * step - round(config.pre_onset_s * config.sample_rate))
     return int(np.clip(start, 0, max(0, n_total - config.window_samples)))
+
+
+def _first_impact_frame(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | None) -> int:
+    """The first 1 ms frame `onset_sample` may take: 0, or `pre_onset_s` before the first bounce peak after the
+    leading release clicks."""
+    from perception.audio.features import detect_bounce_peaks
+    from perception.audio.release_click import leading_release_clicks
+
+    peaks = detect_bounce_peaks(audio, config.sample_rate, 0.0, clip=_clip_for(audio, config, clip))
+    n = leading_release_clicks(peaks.times_s, peaks.levels_db)
+    if n == 0:
+        return 0
+    return max(0, int((peaks.times_s[n] - config.pre_onset_s) * 1000.0))
 
 
 def _frame_energy(hp: np.ndarray, config: GccConfig) -> np.ndarray:

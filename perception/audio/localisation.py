@@ -7,6 +7,8 @@ Pipeline for one (7, N) full-scale clip at 48 kHz (an `Observation`'s audio):
    the channel sum of the squared, high-passed (4th-order Butterworth at `highpass_hz`, zero phase) signals, smoothed
    over `onset_env_s`; the onset is the first sample after the last one below `onset_fraction` of the envelope's
    maximum within (peak - `search_back_s`, peak + `search_ahead_s`). Peaks that refine to the same onset count once.
+   Leading peaks that are the gripper's release click, not an impact, are dropped first
+   (`reject_release_click`, `perception.audio.release_click`).
 2. **Pair delays** (`pair_delays`): in a `window_s` window starting `pre_onset_s` before each onset (a few ms: the
    direct sound and the table-top reflection, which arrives within a sample for a source on the table, before the
    room's first reflections), GCC-PHAT over the 21 microphone pairs (i < j): the cross-power spectrum
@@ -45,6 +47,7 @@ import numpy as np
 from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
 from perception.audio.gcc import inverse_dft_at_lags
 from perception.audio.highpass import HighpassedClip
+from perception.audio.release_click import drop_release_clicks
 from perception.errors import PerceptionError
 
 N_MICS = 7
@@ -74,6 +77,8 @@ class LocaliserConfig:
         max_lag_s: largest |lag| searched; at least the array's aperture over c (0.08 m / 343 m/s = 233 us).
         max_impacts: impacts kept per clip (the first ones; a drop has about 5-15 peaks).
         peak_picker: settings of `detect_bounce_peaks`.
+        reject_release_click: drop the gripper's release click from the leading peaks
+            (`perception.audio.release_click`). A stored configuration without the key predates the rule: False.
     """
 
     highpass_hz: float = 1000.0
@@ -88,6 +93,7 @@ class LocaliserConfig:
     max_lag_s: float = 0.0003
     max_impacts: int = 24
     peak_picker: PeakPickerConfig = PeakPickerConfig()
+    reject_release_click: bool = True
 
     def __post_init__(self) -> None:
         for name in ("highpass_hz", "onset_env_s", "window_s", "max_lag_s", "search_back_s"):
@@ -121,6 +127,7 @@ class LocaliserConfig:
             data["peak_picker"] = PeakPickerConfig(**data["peak_picker"])
         if "band_hz" in data:
             data["band_hz"] = tuple(float(v) for v in data["band_hz"])
+        data.setdefault("reject_release_click", False)     # saved before the rule existed
         return cls(**data)
 
 
@@ -192,6 +199,8 @@ def _detect_onsets(clip: HighpassedClip, cfg: LocaliserConfig, filtered: np.ndar
     fs = clip.sample_rate
     n = clip.n_samples
     peaks = detect_bounce_peaks(clip.audio, int(fs), 0.0, cfg.peak_picker, clip=clip)
+    if cfg.reject_release_click:
+        peaks = drop_release_clicks(peaks)
     size = _envelope_window(cfg, fs)
     windows = _search_windows(peaks.times_s, n, cfg, fs)
     # The envelope at sample i averages the squared channel sum over [i - size // 2, i - size // 2 + size); `size`

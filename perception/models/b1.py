@@ -8,7 +8,8 @@ and last peak in audio wave data", so a = -v / T and the position t seconds afte
 
 The 70 post points are P(k / fps), k = 1..70 (30 fps, the cameras' rate); the 65 observed points are kept as they are.
 T comes from `perception.audio.features.detect_bounce_peaks` on the observation's audio (the clip's own peaks:
-never the drop file's truth fields); with one peak or none, T = 0 and the prediction stays at P_f.
+never the drop file's truth fields), without the gripper's release click when it leads them (it is not a bounce;
+`perception.audio.release_click`); with one peak or none, T = 0 and the prediction stays at P_f.
 
 Configurations (`B1(...)` arguments; the registered default is the paper's):
 - `space="px"` (paper): extrapolate in wrist pixels; `"table"`: extrapolate on the table plane (world xy via the
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.release_click import drop_release_clicks
 from perception.data.observation import Calibration, Observation, ObservationError
 from perception.models.base import EndPointModel, Prediction, register
 from perception.vision.track_features import end_velocity, n_real_points
@@ -39,6 +41,8 @@ class B1(EndPointModel):
         space: 'px' (the paper: wrist pixels) or 'table' (world xy on the object's rest plane).
         fps: frame rate of the tracks (Hz): the velocity's time base and the post points' spacing.
         peak_picker: settings of the bounce peak picker (default: the dataset generator's).
+        reject_release_click: leave a leading release click out of the bounce duration (a saved state without the
+            key predates the rule: False).
     """
 
     name = "b1"
@@ -46,7 +50,7 @@ class B1(EndPointModel):
     uses_track = True
 
     def __init__(self, velocity_points: int = 2, space: str = "px", fps: float = 30.0,
-                 peak_picker: PeakPickerConfig | None = None):
+                 peak_picker: PeakPickerConfig | None = None, reject_release_click: bool = True):
         if not (isinstance(velocity_points, int) and velocity_points >= 2):
             raise ObservationError(f"velocity_points must be an integer >= 2, got {velocity_points!r}")
         if space not in SPACES:
@@ -57,11 +61,15 @@ class B1(EndPointModel):
         self.space = space
         self.fps = float(fps)
         self.peak_picker = peak_picker or PeakPickerConfig()
+        self.reject_release_click = bool(reject_release_click)
         self.training: dict = {}
 
     def bounce_duration_s(self, observation: Observation) -> float:
         """First to last impact peak of the observation's audio (s); 0 with fewer than two peaks."""
-        d = detect_bounce_peaks(observation.audio, observation.sample_rate, 0.0, self.peak_picker).duration_s
+        peaks = detect_bounce_peaks(observation.audio, observation.sample_rate, 0.0, self.peak_picker)
+        if self.reject_release_click:
+            peaks = drop_release_clicks(peaks)
+        d = peaks.duration_s
         return float(d) if np.isfinite(d) else 0.0
 
     def extrapolate(self, points: np.ndarray, n_real: int, duration_s: float) -> np.ndarray:
@@ -94,12 +102,13 @@ class B1(EndPointModel):
 
     def state(self) -> dict[str, Any]:
         return {"velocity_points": self.velocity_points, "space": self.space, "fps": self.fps,
-                "peak_picker": self.peak_picker.to_dict()}
+                "peak_picker": self.peak_picker.to_dict(), "reject_release_click": self.reject_release_click}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> "B1":
         return cls(int(state.get("velocity_points", 2)), str(state.get("space", "px")), float(state.get("fps", 30.0)),
-                   PeakPickerConfig(**state["peak_picker"]) if state.get("peak_picker") else None)
+                   PeakPickerConfig(**state["peak_picker"]) if state.get("peak_picker") else None,
+                   bool(state.get("reject_release_click", False)))
 
     def describe(self) -> str:
         return f"b1 (velocity over {self.velocity_points} points, {self.space})"
