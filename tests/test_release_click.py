@@ -12,8 +12,8 @@ from perception.audio.features import detect_bounce_peaks
 from perception.audio.gcc import GccConfig, onset_sample
 from perception.audio.localisation import LocaliserConfig, detect_onsets
 from perception.audio.release_click import MARGIN_DB, leading_release_clicks
-from perception.models.b1 import B1
 from perception.data.observation import Observation
+from perception.models.b1 import B1
 from rig.mic_array import mic_positions_from_mapping
 
 FS = 48000

@@ -59,4 +59,4 @@ def drop_release_clicks(peaks):
     return BouncePeaks(peaks.times_s[n:], peaks.levels_db[n:], peaks.noise_floor)
 
 
-__all__ = ["MIN_LEAD_S", "MAX_LEAD_S", "MARGIN_DB", "leading_release_clicks", "drop_release_clicks"]
+__all__ = ["MARGIN_DB", "MAX_LEAD_S", "MIN_LEAD_S", "drop_release_clicks", "leading_release_clicks"]
