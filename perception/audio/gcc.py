@@ -138,7 +138,8 @@ def _first_impact_frame(audio: np.ndarray, config: GccConfig, clip: HighpassedCl
     n = leading_release_clicks(peaks.times_s, peaks.levels_db)
     if n == 0:
         return 0
-    return max(0, int((peaks.times_s[n] - config.pre_onset_s) * 1000.0))
+    step = config.sample_rate // 1000                  # onset_sample's frame length (samples)
+    return max(0, int((peaks.times_s[n] - config.pre_onset_s) * config.sample_rate) // step)
 
 
 def _frame_energy(hp: np.ndarray, config: GccConfig) -> np.ndarray:

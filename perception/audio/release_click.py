@@ -10,11 +10,13 @@ A clip does not say when the gripper opened (the recording is not synchronised w
 recognised from the audio alone, by what a falling object cannot do: its first impact is the hardest, because it
 falls from the release height, and a later impact is louder only when it comes within a bounce of a glancing first
 contact. A peak is a release click when the first peak at least `margin_db` louder than it follows it after between
-`min_lead_s` and `max_lead_s` (the fall times from 5 cm to 1.8 m: sqrt(2 h / g)); one that comes sooner is the
-slap after a glancing first contact. Leading peaks are tested in order, so a click
-heard twice (the fingers stopping, the drive reversing) goes as a whole; the test stops at the first peak that
-passes as an impact. Measured on HR: the 26 clicks were 10.8-29.8 dB under the impact that followed them (263-266 ms
-later); in the 82 drops without a detected click, no first impact had a peak 10 dB louder after it.
+`min_lead_s` and `max_lead_s` (the fall times from 5 cm to 1.8 m: sqrt(2 h / g)); one that comes sooner is the slap
+after a glancing first contact. Leading peaks are tested in order, so a click heard twice (the fingers stopping, the
+drive reversing) goes as a whole; the test stops at the first peak that passes as an impact.
+
+The margin was chosen on HR: its 26 clicks were 10.8-29.8 dB under the impact that followed them (263-266 ms later),
+and the rule fires on none of its 82 drops without a click. docs/results.md ("The gripper's release click") checks
+it on TR, DC150 and the ideal DCI60.
 """
 from __future__ import annotations
 
