@@ -12,7 +12,7 @@ import pytest
 from perception.audio.localisation import localise_impacts
 from perception.data.observation import Observation, ObservationDataset, ObservationError
 from perception.errors import PREDICTION_FAILURES, PredictionError
-from perception.models.b6 import FEATURE_NAMES, design_matrix, drop_features, impact_array
+from perception.models.b6 import FEATURE_NAMES, design_matrix, drop_features, feature_names, impact_array
 from perception.models.base import MIN_AUDIO_SAMPLES
 from perception.models.networks import LocalisationInput
 from perception.predictor import Predictor
@@ -152,15 +152,18 @@ def test_b6_features_have_one_order_and_length_whatever_the_drop(cases, drop):
     cfg = B6Config()
     for obs in cases.values():
         _, _, _, f = drop_features(impact_array(obs, cfg.localiser), obs.observed_px, calib, cfg)
-        assert tuple(f) == FEATURE_NAMES
+        assert tuple(f) == feature_names(cfg)
     silent, clean = cases["silence"], cases["clean"]
     imps = np.stack([impact_array(o, cfg.localiser) for o in (silent, clean)])
     X, names, *_ = design_matrix(imps, np.stack([silent.observed_px, clean.observed_px]), calib, cfg)
     X2, *_ = design_matrix(imps[::-1], np.stack([clean.observed_px, silent.observed_px]), calib, cfg)
-    assert names == list(FEATURE_NAMES) and X.shape == (2, len(FEATURE_NAMES))
+    assert names == list(feature_names(cfg)) and X.shape == (2, len(feature_names(cfg)))
     np.testing.assert_array_equal(X, X2[::-1])                    # same code path: bit for bit
     assert np.isnan(X[0, names.index("az_good_last")]) and np.isfinite(X[1, names.index("az_good_last")])
-    assert LocalisationInput.N_FEATURES == len(FEATURE_NAMES)
+    assert LocalisationInput().n_features == len(feature_names(cfg)) == len(FEATURE_NAMES) + 24
+    legacy = B6Config.from_dict({k: v for k, v in cfg.to_dict().items() if k != "timbre"})   # saved before timbre
+    assert legacy.timbre is False and feature_names(legacy) == FEATURE_NAMES
+    assert LocalisationInput(legacy.to_dict()).n_features == len(FEATURE_NAMES)
 
 
 def test_a_model_fitted_on_other_features_is_refused_when_it_predicts(drop):

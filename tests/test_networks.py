@@ -398,7 +398,7 @@ def test_fine_tuning_only_some_parts_leaves_the_others_as_they_were(tiny_dataset
 def test_localisation_input_encodes_each_feature_piecewise_linearly_between_training_quantiles():
     from perception.models.networks import LocalisationInput
 
-    F = LocalisationInput.N_FEATURES
+    F = LocalisationInput().n_features
     X = np.tile(np.arange(9.0)[:, None], (1, F))        # each feature 0..8: quartile edges 0, 2, 4, 6, 8
     X[:, 1] = 5.0                                         # a constant feature: every interval empty
     X[0, 2] = np.nan                                      # a missing value

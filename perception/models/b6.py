@@ -47,6 +47,9 @@ from perception.audio.localisation import (SPEED_OF_SOUND_MPS, ImpactSet, Locali
                                            check_mic_positions, localise_impacts, near_field_range,
                                            plane_wave_bearings, wrap_angle)
 from perception.audio.highpass import HighpassedClip
+from perception.audio.timbre import N_BANDS as TIMBRE_BANDS
+from perception.audio.timbre import N_COLUMNS as TIMBRE_COLUMNS
+from perception.audio.timbre import impact_timbre
 from perception.data.observation import Calibration, Observation, ObservationError
 from perception.models.base import EndPointModel, Prediction, register
 from perception.models.threads import thread_pools
@@ -54,7 +57,7 @@ from perception.vision.track_features import end_velocity, n_real_points
 from perception.vision.trajectory import POST_LEN
 
 IMPACT_FEATURES_NAME = "b6_impacts"
-IMPACT_FEATURES_VERSION = 1
+IMPACT_FEATURES_VERSION = 2          # 2: each impact row carries its timbre (`perception.audio.timbre`)
 TARGET_FRAMES = ("world", "track")
 CONFIGS = ("default", "search", "tiny")
 
@@ -82,6 +85,16 @@ FEATURE_NAMES: tuple[str, ...] = (
     "nf_dy_good_last", "b1_along",
 )
 """The design matrix's columns, in this order for every drop (a missing value is NaN, never a missing column)."""
+TIMBRE_FEATURE_NAMES: tuple[str, ...] = (tuple(f"timbre_shape_{k}" for k in range(TIMBRE_BANDS))
+                                         + tuple(f"timbre_decay_{k}" for k in range(TIMBRE_BANDS)))
+"""With `B6Config.timbre`, after FEATURE_NAMES: the loudest impact's timbre (`perception.audio.timbre`)."""
+DROP_ROW = ImpactSet.ROW + TIMBRE_COLUMNS
+"""Columns of one impact's row in `impact_array`: the localiser's (`ImpactSet.to_array`), then its timbre."""
+
+
+def feature_names(config: "B6Config") -> tuple[str, ...]:
+    """The design matrix's columns under `config`: FEATURE_NAMES, then TIMBRE_FEATURE_NAMES with `config.timbre`."""
+    return FEATURE_NAMES + (TIMBRE_FEATURE_NAMES if config.timbre else ())
 TINY_REGRESSOR = {"learning_rate": 0.2, "max_iter": 20, "max_leaf_nodes": 7, "min_samples_leaf": 2,
                   "l2_regularization": 0.0, "max_features": 1.0}
 
@@ -102,6 +115,8 @@ class B6Config:
         regressor: keyword arguments of `HistGradientBoostingRegressor`.
         good_strength: least mean GCC-PHAT peak height of an impact counted as well localised.
         good_speed_tolerance: largest |apparent speed / c - 1| of such an impact.
+        timbre: add the loudest impact's timbre to the features (the table-top; `perception.audio.timbre`). A saved
+            configuration without the key predates it: False.
     """
 
     localiser: LocaliserConfig = LocaliserConfig()
@@ -111,6 +126,7 @@ class B6Config:
     regressor: dict = field(default_factory=lambda: dict(DEFAULT_SEARCH_RESULT["regressor"]))
     good_strength: float = 0.45
     good_speed_tolerance: float = 0.15
+    timbre: bool = True
 
     def __post_init__(self) -> None:
         if self.target_frame not in TARGET_FRAMES:
@@ -130,6 +146,7 @@ class B6Config:
             raise B6Error(f"B6 config: unknown key {unknown[0]!r}; valid keys are {', '.join(sorted(names))}")
         if "localiser" in data:
             data["localiser"] = LocaliserConfig.from_dict(data["localiser"])
+        data.setdefault("timbre", False)                  # saved before the timbre features existed
         return cls(**data)
 
 
@@ -141,14 +158,20 @@ def impact_cache_config(localiser: LocaliserConfig) -> dict:
 
 def impact_array(observation: Observation, localiser: LocaliserConfig, clip: HighpassedClip | None = None
                  ) -> np.ndarray:
-    """(max_impacts, 47) impact array of one observation's audio (`ImpactSet.to_array`). `clip`: the audio's
-    `perception.audio.highpass.HighpassedClip` when other features of the drop share its filtered signals, or None."""
+    """(max_impacts, DROP_ROW) impact array of one observation's audio: per impact the localiser's row
+    (`ImpactSet.to_array`, 47 columns) and its timbre (`perception.audio.timbre`, 24); NaN rows after the last impact.
+    `clip`: the audio's `perception.audio.highpass.HighpassedClip` when other features of the drop share its filtered
+    signals, or None."""
     impacts = localise_impacts(observation.audio, observation.sample_rate, localiser, clip)
-    return impacts.to_array(localiser.max_impacts)
+    rows = impacts.to_array(localiser.max_impacts)
+    timbre = np.full((localiser.max_impacts, TIMBRE_COLUMNS), np.nan)
+    k = min(len(impacts), localiser.max_impacts)
+    timbre[:k] = impact_timbre(observation.audio, observation.sample_rate, impacts.onsets.times_s[:k])
+    return np.concatenate([rows, timbre], axis=1)
 
 
 def dataset_impacts(ds, localiser: LocaliserConfig, progress: bool = True, cache_dir=None) -> np.ndarray:
-    """(n, max_impacts, 47) impact arrays of every drop of an `ObservationDataset`, through the feature cache."""
+    """(n, max_impacts, DROP_ROW) impact arrays of every drop of an `ObservationDataset`, through the feature cache."""
     from perception.data.feature_cache import cached_features
 
     return cached_features(ds, IMPACT_FEATURES_NAME, impact_cache_config(localiser),
@@ -192,14 +215,15 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     """The features of one drop.
 
     Args:
-        impacts: (max_impacts, 47) impact array (`impact_array`).
+        impacts: (max_impacts, DROP_ROW) impact array (`impact_array`); (max_impacts, 47) without timbre columns is
+            accepted when `config.timbre` is off.
         observed_px: (65, 2) observed wrist track.
         calibration: the setup (cameras, microphones).
         config: B6 settings.
 
     Returns:
         (last_xy (2,) m, direction (2,) unit, bounce_duration_s (1,), features name -> value, in the order of
-        `FEATURE_NAMES` whatever the drop).
+        `feature_names(config)` whatever the drop).
     """
     mics = check_mic_positions(calibration.mic_positions_m)
     centre = mics[:, :2].mean(axis=0)
@@ -208,7 +232,13 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     xy = calibration.wrist_px_to_xy(observed_px)
     last, first = xy[-1], xy[-n_real]
     d = track_direction(xy, n_real, fps)
-    f: dict[str, float] = dict.fromkeys(FEATURE_NAMES, np.nan)     # fixes the order; NaN where a cue is missing
+    names = feature_names(config)
+    impacts = np.asarray(impacts, dtype=float)
+    if impacts.ndim != 2 or impacts.shape[1] not in (ImpactSet.ROW, DROP_ROW) or (
+            config.timbre and impacts.shape[1] != DROP_ROW):
+        raise B6Error(f"impact array must be (K, {DROP_ROW}) (or (K, {ImpactSet.ROW}) without timbre), "
+                      f"got {impacts.shape}")
+    f: dict[str, float] = dict.fromkeys(names, np.nan)     # fixes the order; NaN where a cue is missing
     f["n_real"] = n_real
     f["last_x"], f["last_y"] = last
     f["first_x"], f["first_y"] = first
@@ -229,7 +259,7 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     f["ref_azimuth"] = a_ref
     f["ref_range"] = float(np.hypot(*(last - centre)))
 
-    imp = ImpactSet.from_array(impacts)
+    imp = ImpactSet.from_array(impacts[:, :ImpactSet.ROW])
     K = len(imp)
     f["n_impacts"] = K
     t = imp.onsets.times_s
@@ -284,8 +314,13 @@ def drop_features(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
         p_nf = centre + ranges[-1] * np.array([np.cos(az[gi[-1]]), np.sin(az[gi[-1]])])
         f["nf_dx_good_last"], f["nf_dy_good_last"] = p_nf - last
     f["b1_along"] = f["speed2"] * bounce / 2.0 if np.isfinite(bounce) else np.nan   # B1's distance to rest
-    if len(f) != len(FEATURE_NAMES):
-        raise B6Error(f"drop_features set {sorted(set(f) - set(FEATURE_NAMES))}, which FEATURE_NAMES lacks")
+    if config.timbre and K:
+        rows = impacts[np.isfinite(impacts[:, 0])]
+        loudest = rows[int(np.argmax(np.nan_to_num(rows[:, 2], nan=-np.inf)))]
+        for name, value in zip(TIMBRE_FEATURE_NAMES, loudest[ImpactSet.ROW:]):
+            f[name] = float(value)
+    if len(f) != len(names):
+        raise B6Error(f"drop_features set {sorted(set(f) - set(names))}, which feature_names(config) lacks")
     return last, d, np.array([bounce]), f
 
 
@@ -294,7 +329,7 @@ def design_matrix(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
     """Features of n drops.
 
     Args:
-        impacts: (n, max_impacts, 47) impact arrays. observed_px: (n, 65, 2) tracks.
+        impacts: (n, max_impacts, DROP_ROW) impact arrays. observed_px: (n, 65, 2) tracks.
 
     Returns:
         (X (n, F) float64, feature names (F,), last_xy (n, 2) m, direction (n, 2), bounce_s (n,)).
@@ -309,8 +344,9 @@ def design_matrix(impacts: np.ndarray, observed_px: np.ndarray, calibration: Cal
         lasts.append(last)
         dirs.append(d)
         bounces.append(b[0])
-    X = np.asarray(rows, dtype=float).reshape(n, len(FEATURE_NAMES))
-    return X, list(FEATURE_NAMES), np.asarray(lasts).reshape(n, 2), np.asarray(dirs).reshape(n, 2), np.asarray(bounces)
+    names = feature_names(config)
+    X = np.asarray(rows, dtype=float).reshape(n, len(names))
+    return X, list(names), np.asarray(lasts).reshape(n, 2), np.asarray(dirs).reshape(n, 2), np.asarray(bounces)
 
 
 def to_target(offset_xy: np.ndarray, direction: np.ndarray, frame: str) -> np.ndarray:
@@ -390,9 +426,9 @@ class B6(EndPointModel):
 
     def predict_from_impacts(self, impacts: np.ndarray, observed: np.ndarray, calibration: Calibration
                              ) -> list[Prediction]:
-        """Predictions from precomputed (n, max_impacts, 47) impact arrays and (n, 65, 2) tracks."""
-        if self.feature_names != list(FEATURE_NAMES):
-            raise B6Error("this B6 was fitted on other features than this code computes (FEATURE_NAMES); refit B6 "
+        """Predictions from precomputed (n, max_impacts, DROP_ROW) impact arrays and (n, 65, 2) tracks."""
+        if self.feature_names != list(feature_names(self.config)):
+            raise B6Error("this B6 was fitted on other features than this code computes (feature_names); refit B6 "
                           "(perception.train --model b6)")
         X, _, last, d, bounce = design_matrix(impacts, observed, calibration, self.config)
         end = self.predict_features(X, last, d)

@@ -59,7 +59,6 @@ class LocalisationInput:
         edges: (F, bins + 1) training quantiles (None until `fit`).
     """
 
-    N_FEATURES = 75    # len(b6 design-matrix features); checked in `fit`
     DEFAULT_BINS = 16
 
     def __init__(self, b6_config: dict | None = None, names=None, mean=None, std=None, bins: int = DEFAULT_BINS,
@@ -76,8 +75,15 @@ class LocalisationInput:
         self.edges = None if edges is None else np.asarray(edges, dtype=np.float64).reshape(-1, self.bins + 1)
 
     @property
+    def n_features(self) -> int:
+        """Features per drop: `perception.models.b6.feature_names` of the B6 settings (75, or 99 with timbre)."""
+        from perception.models import b6
+
+        return len(b6.feature_names(self.config))
+
+    @property
     def n_inputs(self) -> int:
-        return (2 + self.bins) * (len(self.names) if self.names is not None else self.N_FEATURES)
+        return (2 + self.bins) * (len(self.names) if self.names is not None else self.n_features)
 
     def impacts(self, observation: Observation, clip: HighpassedClip | None = None) -> np.ndarray:
         from perception.models import b6
@@ -87,15 +93,15 @@ class LocalisationInput:
     def raw(self, impacts: np.ndarray, observed_px: np.ndarray, calibration: Calibration) -> np.ndarray:
         from perception.models import b6
 
-        if self.names is not None and self.names != list(b6.FEATURE_NAMES):
+        if self.names is not None and self.names != list(b6.feature_names(self.config)):
             raise ValueError("the localisation features this model was trained with differ from those this code "
-                             "computes (perception.models.b6.FEATURE_NAMES); retrain it")
+                             "computes (perception.models.b6.feature_names); retrain it")
         return b6.design_matrix(impacts, observed_px, calibration, self.config)[0]
 
     def fit(self, X: np.ndarray, names: list[str]) -> None:
         """Fit the input statistics on the training split's (n, F) features (NaN: missing)."""
-        if X.shape[1] != self.N_FEATURES:
-            raise ValueError(f"{X.shape[1]} localisation features, the network is built for {self.N_FEATURES}")
+        if X.shape[1] != self.n_features:
+            raise ValueError(f"{X.shape[1]} localisation features, the network is built for {self.n_features}")
         self.names = list(names)
         self.mean = np.nanmean(X, axis=0)
         self.std = np.nanstd(X, axis=0)
