@@ -7,7 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from perception.audio.timbre import ATTACK_S, BANDS_HZ, N_BANDS, N_COLUMNS, impact_timbre
+from perception.audio.timbre import (
+    ATTACK_S,
+    BANDS_HZ,
+    N_BANDS,
+    N_COLUMNS,
+    impact_timbre,
+)
 
 FS = 48000
 
@@ -55,7 +61,12 @@ def test_b6_without_timbre_reads_the_localiser_columns_only():
     from its first 47 columns."""
     from perception.audio.localisation import ImpactSet
     from perception.data.observation import Calibration, Observation
-    from perception.models.b6 import B6Config, design_matrix, feature_names, impact_array
+    from perception.models.b6 import (
+        B6Config,
+        design_matrix,
+        feature_names,
+        impact_array,
+    )
     from rig.cameras import Intrinsics, PinholeCamera, look_down_pose
     from rig.mic_array import mic_positions_from_mapping
 

@@ -34,7 +34,7 @@ def impact_timbre(audio: np.ndarray, sample_rate: float, onsets_s: np.ndarray) -
     on = np.asarray(onsets_s, dtype=float).reshape(-1)
     out = np.full((len(on), N_COLUMNS), np.nan)
     fs = float(sample_rate)
-    w = int(round(ATTACK_S * fs))
+    w = round(ATTACK_S * fs)
     if w < 16 or len(on) == 0:
         return out
     freqs = np.fft.rfftfreq(w, 1.0 / fs)
@@ -42,7 +42,7 @@ def impact_timbre(audio: np.ndarray, sample_rate: float, onsets_s: np.ndarray) -
     inside = (band >= 0) & (band < N_BANDS)
     window = np.hanning(w)
     for k, t in enumerate(on):
-        i0 = int(round(t * fs)) if np.isfinite(t) else -1
+        i0 = round(t * fs) if np.isfinite(t) else -1
         if i0 < 0 or i0 + 2 * w > len(x):
             continue
         segs = np.stack([x[i0:i0 + w], x[i0 + w:i0 + 2 * w]])
