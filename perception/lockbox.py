@@ -85,6 +85,8 @@ LOCKBOXES: dict[str, LockboxSpec] = {
     "cube_30cm": LockboxSpec("cube_30cm", "cube_30cm", "lockbox_cube_30cm", 400),
     "cube_35cm": LockboxSpec("cube_35cm", "cube_35cm", "lockbox_cube_35cm", 400),
     "prism_30cm": LockboxSpec("prism_30cm", "prism_30cm", "lockbox_prism_30cm", 400),
+    # The three above were scored with the checkpoints of 2026-12-21; models trained after them are scored here.
+    "cube_30cm_2": LockboxSpec("cube_30cm_2", "cube_30cm", "lockbox2_cube_30cm", 400),
 }
 """The project's lockboxes, one per scenario (docs/seeds.md's lockbox blocks)."""
 

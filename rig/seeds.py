@@ -88,6 +88,8 @@ SEED_BLOCKS: tuple[SeedBlock, ...] = (
               "cube_30cm lockbox under realistic sensors: generated once, scored once, at the end"),
     SeedBlock("lockbox_cube_35cm", 2_100_000, 2_200_000, "lockbox", "cube_35cm lockbox, as above"),
     SeedBlock("lockbox_prism_30cm", 2_200_000, 2_300_000, "lockbox", "prism_30cm lockbox, as above"),
+    SeedBlock("lockbox2_cube_30cm", 2_300_000, 2_400_000, "lockbox",
+              "second cube_30cm lockbox, for models trained after the first lockboxes were scored (2026-12-21)"),
 )
 """Every reserved block, in seed order."""
 
