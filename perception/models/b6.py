@@ -95,6 +95,8 @@ DROP_ROW = ImpactSet.ROW + TIMBRE_COLUMNS
 def feature_names(config: "B6Config") -> tuple[str, ...]:
     """The design matrix's columns under `config`: FEATURE_NAMES, then TIMBRE_FEATURE_NAMES with `config.timbre`."""
     return FEATURE_NAMES + (TIMBRE_FEATURE_NAMES if config.timbre else ())
+
+
 TINY_REGRESSOR = {"learning_rate": 0.2, "max_iter": 20, "max_leaf_nodes": 7, "min_samples_leaf": 2,
                   "l2_regularization": 0.0, "max_features": 1.0}
 
