@@ -245,10 +245,12 @@ def test_the_preset_must_be_the_specs(tmp_path, capsys):
 def test_the_project_lockboxes_follow_the_seed_registry():
     from rig.seeds import block
 
-    assert set(lockbox.LOCKBOXES) == {"cube_30cm", "cube_35cm", "prism_30cm"}
+    # one per scenario, and a second cube_30cm one for the models trained after the first three were scored
+    assert set(lockbox.LOCKBOXES) == {"cube_30cm", "cube_35cm", "prism_30cm", "cube_30cm_2"}
     for name, spec in lockbox.LOCKBOXES.items():
         b = block(spec.block)
-        assert b.kind == "lockbox" and spec.block == f"lockbox_{name}" and spec.preset == "realistic"
+        expected = f"lockbox2_{spec.scenario}" if name == f"{spec.scenario}_2" else f"lockbox_{name}"
+        assert b.kind == "lockbox" and spec.block == expected and spec.preset == "realistic"
         # the scenario the lockbox is simulated from is the bundled realistic one
         text = (lockbox.ROOT / "scenarios" / f"{spec.scenario}.yaml").read_text()
         assert "preset: realistic" in text
