@@ -5,13 +5,14 @@ Report layout::
     {"scenario": str, "predictor": str, "complete": bool, "trials_planned": int,
      "success_rate": f, "task_success_rate": f, "ask_for_help_rate": f,
      "trials": [{"seed": int, "outcome": "grasped" | "asked_for_help" | "missed" | "grasped_unverified",
-                 "reason": str, "end_error_cm": f | null, "predicted_end_xy_m": [x, y], "true_end_xy_m": [x, y] | null,
-                 "visible_at_predicted": bool, "looks": int, "wall_s": f, "sim_s": f}]}
+                 "reason": str, "message": str, "end_error_cm": f | null, "predicted_end_xy_m": [x, y],
+                 "true_end_xy_m": [x, y] | null, "visible_at_predicted": bool, "looks": int, "wall_s": f, "sim_s": f}]}
 
 `success_rate` counts grasped trials, `task_success_rate` trials whose object was in the wrist image at the first
 look, `ask_for_help_rate` trials that asked for help; each over the trials finished. The demo rewrites the report
 after every trial: on a rig without ground truth (a real arm) a grasp is "grasped_unverified" and the end error and
-true end are null (unknown). `complete` is false until all `trials_planned` have run (an interrupted run keeps its
+true end are null (unknown). `message` is the recovery's own words for a trial that asked for help (which check or
+monitor stopped it, with its figures) and "" for a grasp. `complete` is false until all `trials_planned` have run (an interrupted run keeps its
 finished trials and stays incomplete).
 """
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 
 REPORT_KEYS = ("scenario", "predictor", "complete", "trials_planned", "success_rate", "task_success_rate",
                "ask_for_help_rate", "trials")
-TRIAL_KEYS = ("seed", "outcome", "reason", "end_error_cm", "predicted_end_xy_m", "true_end_xy_m",
+TRIAL_KEYS = ("seed", "outcome", "reason", "message", "end_error_cm", "predicted_end_xy_m", "true_end_xy_m",
               "visible_at_predicted", "looks", "wall_s", "sim_s")
 
 
@@ -59,13 +60,14 @@ def write_report(path, report: dict) -> Path:
 
 
 def progress_line(index: int, total: int, result) -> str:
-    """One line per trial: `[ 3/20] seed 3: grasped  error 4.1 cm  in view  looks 2  wall 3.1 s  sim 9.8 s`."""
+    """One line per trial: `[ 3/20] seed 3: grasped  error 4.1 cm  in view  looks 2  wall 3.1 s  sim 9.8 s`; a trial
+    that asked for help gets a second, indented line with the recovery's message."""
     reason = f" ({result.reason})" if result.reason else ""
     view = "in view" if result.visible_at_predicted else "not in view"
     width = len(str(total))
     return (f"[{index:>{width}}/{total}] seed {result.seed}: {result.outcome}{reason}  error "
             f"{result.end_error_cm:5.1f} cm  {view} at first look  looks {result.looks}  wall {result.wall_s:.1f} s"
-            f"  sim {result.sim_s:.1f} s")
+            f"  sim {result.sim_s:.1f} s" + (f"\n{' ' * (width * 2 + 4)}{result.message}" if result.message else ""))
 
 
 def summary_table(report: dict, results) -> str:

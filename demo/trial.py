@@ -93,10 +93,19 @@ class TrialResult:
     time_to_grasp_s: float | None = None
     extra: dict = field(default_factory=dict)
 
+    @property
+    def message(self) -> str:
+        """The recovery's words for a trial that asked for help ("" for a grasp); for a miss, what the truth says."""
+        if self.outcome == ASKED_FOR_HELP:
+            return str(self.extra.get("message", ""))
+        if self.outcome == MISSED:
+            return "the recovery reported a grasp, but the object is not between the fingers (ground truth)"
+        return ""
+
     def report_entry(self) -> dict:
         """The per-trial entry of the JSON report (exactly the issue's keys)."""
         true_end = [float(v) for v in self.true_end_xy_m]
-        return {"seed": int(self.seed), "outcome": self.outcome, "reason": self.reason,
+        return {"seed": int(self.seed), "outcome": self.outcome, "reason": self.reason, "message": self.message,
                 "end_error_cm": _nan_to_none(self.end_error_cm),
                 "predicted_end_xy_m": [float(v) for v in self.predicted_end_xy_m],
                 "true_end_xy_m": true_end if np.all(np.isfinite(true_end)) else None,

@@ -93,6 +93,7 @@ def test_report_layout_plot_and_events(tmp_path, capsys):
     for t in data["trials"]:
         assert tuple(t) == TRIAL_KEYS
         assert t["outcome"] in ("grasped", "asked_for_help", "missed") and t["reason"] == "out_of_reach"
+        assert "reach" in t["message"] and t["message"] in out     # the why, in the report and under the trial's line
         assert isinstance(t["visible_at_predicted"], bool) and isinstance(t["looks"], int)
         assert len(t["predicted_end_xy_m"]) == 2 and len(t["true_end_xy_m"]) == 2
         err = 100 * np.linalg.norm(np.subtract(t["predicted_end_xy_m"], t["true_end_xy_m"]))
