@@ -8,36 +8,18 @@ import pytest
 from perception.audio.localisation import (PAIRS, ImpactSet, LocalisationError, LocaliserConfig, azimuth_to,
                                            detect_onsets, expected_delays, localise_impacts, pair_delays,
                                            plane_wave_bearing, wrap_angle)
-from rig.mic_array import mic_positions_from_mapping
-
-FS = 48000
-C = 343.0
-MICS = mic_positions_from_mapping({"radius_m": 0.04, "centre_xy_m": (0.45, -0.35), "height_m": 0.04})
+from tests.free_field import C, FS, IMPACT_MODES_HZ, MICS, burst, free_field
 
 
 def _click(n: int, rng) -> np.ndarray:
-    """A broadband impact: a 0.3 ms raised-cosine pulse plus decaying 2-9 kHz modes."""
-    t = np.arange(n) / FS
-    pulse = np.where(t < 3e-4, 0.5 - 0.5 * np.cos(2 * np.pi * t / 3e-4), 0.0)
-    modes = sum(np.exp(-t / 0.004) * np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in (2100, 3900, 6200, 8800))
-    return pulse * 2.0 + 0.3 * modes
+    return burst(n, rng)
 
 
 def _free_field(source_m, onsets_s, n=48000, noise=1e-4, seed=0, amps=None) -> np.ndarray:
-    """(7, n) free-field recordings of clicks from `source_m` at `onsets_s`, exact fractional delays (FFT)."""
-    rng = np.random.default_rng(seed)
-    dist = np.linalg.norm(MICS - np.asarray(source_m)[None], axis=1)
-    f = np.fft.rfftfreq(n, 1 / FS)
-    out = np.zeros((7, n))
-    for k, t0 in enumerate(onsets_s):
-        s = np.zeros(n)
-        i0 = int(t0 * FS)
-        clk = _click(n - i0, rng)
-        s[i0:] = clk * (amps[k] if amps is not None else 0.5 ** k)
-        S = np.fft.rfft(s)
-        for m in range(7):
-            out[m] += np.fft.irfft(S * np.exp(-2j * np.pi * f * dist[m] / C), n=n) / (4 * np.pi * dist[m])
-    return (out + rng.normal(0, noise, out.shape)).astype(np.float32)
+    """(7, n) free-field recordings of impacts from `source_m` at `onsets_s` (amplitudes `amps`, default halving)."""
+    events = [(source_m, t0, amps[k] if amps is not None else 0.5 ** k, IMPACT_MODES_HZ, 0.004)
+              for k, t0 in enumerate(onsets_s)]
+    return free_field(events, n, np.random.default_rng(seed), noise)
 
 
 @pytest.mark.parametrize("source", [(0.55, 0.05, 0.0), (0.30, -0.05, 0.01), (0.70, -0.30, 0.0), (0.40, -0.65, 0.0)])

@@ -14,11 +14,7 @@ from perception.audio.localisation import LocaliserConfig, detect_onsets
 from perception.audio.release_click import MARGIN_DB, leading_release_clicks
 from perception.data.observation import Observation
 from perception.models.b1 import B1
-from rig.mic_array import mic_positions_from_mapping
-
-FS = 48000
-C = 343.0
-MICS = mic_positions_from_mapping({"radius_m": 0.04, "centre_xy_m": (0.45, -0.35), "height_m": 0.04})
+from tests.free_field import C, FS, MICS, free_field
 
 
 @pytest.mark.parametrize("times, levels, clicks", [
@@ -41,12 +37,6 @@ def test_the_rule_refuses_mismatched_arrays():
         leading_release_clicks(np.zeros(3), np.zeros(2))
 
 
-def _burst(n: int, freqs, tau_s: float, rng) -> np.ndarray:
-    t = np.arange(n) / FS
-    pulse = np.where(t < 3e-4, 0.5 - 0.5 * np.cos(2 * np.pi * t / 3e-4), 0.0)
-    return 2.0 * pulse + 0.3 * sum(np.exp(-t / tau_s) * np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in freqs)
-
-
 def _scene(n=48000 * 2, click_amp=0.03, seed=0):
     """(7, n) free-field audio: a click from the pads 0.30 m above the table at 0.10 s, then impacts on the table
     0.245 s later (the fall from 0.30 m) and two bounces. Returns the audio and the impacts' first arrivals (s)."""
@@ -56,18 +46,8 @@ def _scene(n=48000 * 2, click_amp=0.03, seed=0):
     events = [(pads, 0.10, click_amp, (2500, 4800, 7200), 0.004)] + [
         (table + [0.01 * k, 0.0, 0.0], t0, a, (2100, 3900, 6200, 8800), 0.004)
         for k, (t0, a) in enumerate([(0.345, 1.0), (0.52, 0.4), (0.64, 0.2)])]
-    f = np.fft.rfftfreq(n, 1 / FS)
-    out = np.zeros((7, n))
-    for src, t0, amp, freqs, tau in events:
-        s = np.zeros(n)
-        i0 = int(t0 * FS)
-        s[i0:] = amp * _burst(n - i0, freqs, tau, rng)
-        S = np.fft.rfft(s)
-        dist = np.linalg.norm(MICS - src[None], axis=1)
-        for m in range(7):
-            out[m] += np.fft.irfft(S * np.exp(-2j * np.pi * f * dist[m] / C), n=n) / (4 * np.pi * dist[m])
     arrivals = [t0 + np.linalg.norm(MICS - src[None], axis=1).min() / C for src, t0, *_ in events[1:]]
-    return (out + rng.normal(0, 1e-4, out.shape)).astype(np.float32), np.array(arrivals)
+    return free_field(events, n, rng), np.array(arrivals)
 
 
 def test_onsets_gcc_crop_and_bounce_duration_skip_the_click():
