@@ -112,3 +112,24 @@ def test_a_simulated_realistic_click_is_skipped_and_the_first_impact_kept():
     assert abs(peaks.times_s[0] - shift) < 0.01                           # the release click
     on = detect_onsets(x, clip.sample_rate)
     assert on.times_s[0] == pytest.approx(arrival, abs=1.5e-3)
+
+
+def test_features_sharing_a_clip_pick_its_peaks_once(monkeypatch):
+    """The GCC crop and the localiser find the click in the same peaks: with one `HighpassedClip` the picker runs
+    once, and the results equal those computed without sharing."""
+    import perception.audio.features as features
+    from perception.audio.highpass import HighpassedClip
+
+    x, _ = _scene()
+    alone = (onset_sample(x, GccConfig()), detect_onsets(x, FS))
+    calls = []
+    picker = features.detect_bounce_peaks
+    monkeypatch.setattr(features, "detect_bounce_peaks", lambda *a, **k: calls.append(1) or picker(*a, **k))
+    clip = HighpassedClip(x, FS)
+    shared = (onset_sample(x, GccConfig(), clip=clip), detect_onsets(x, FS, clip=clip))
+    assert len(calls) == 1
+    assert shared[0] == alone[0]
+    np.testing.assert_array_equal(shared[1].times_s, alone[1].times_s)
+    np.testing.assert_array_equal(shared[1].levels_db, alone[1].levels_db)
+    legacy = detect_onsets(x, FS, dataclasses.replace(LocaliserConfig(), reject_release_click=False), clip=clip)
+    assert len(calls) == 1 and len(legacy.times_s) == 4          # the same peaks, the click kept

@@ -131,10 +131,9 @@ def onset_sample(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | No
 def _first_impact_frame(audio: np.ndarray, config: GccConfig, clip: HighpassedClip | None) -> int:
     """The first 1 ms frame `onset_sample` may take: 0, or `pre_onset_s` before the first bounce peak after the
     leading release clicks."""
-    from perception.audio.features import detect_bounce_peaks
-    from perception.audio.release_click import leading_release_clicks
+    from perception.audio.release_click import bounce_peaks, leading_release_clicks
 
-    peaks = detect_bounce_peaks(audio, config.sample_rate, 0.0, clip=_clip_for(audio, config, clip))
+    peaks = bounce_peaks(audio, config.sample_rate, clip=_clip_for(audio, config, clip))
     n = leading_release_clicks(peaks.times_s, peaks.levels_db)
     if n == 0:
         return 0

@@ -205,6 +205,9 @@ class HighpassedClip:
         # Per corner: the channels' causal runs (start, stop, (C, stop - start)) and zero-phase windows (same form).
         self._causal: dict[float, list[tuple[int, int, np.ndarray]]] = {}
         self._windows: dict[float, list[tuple[int, int, np.ndarray]]] = {}
+        self.derived: dict = {}
+        """Other features' results on this clip, kept so that features sharing the clip compute them once; keyed by
+        what made them (e.g. `perception.audio.release_click.bounce_peaks`: its name and the picker's settings)."""
 
     @property
     def n_samples(self) -> int:

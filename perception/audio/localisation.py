@@ -44,10 +44,10 @@ from itertools import combinations
 
 import numpy as np
 
-from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+from perception.audio.features import PeakPickerConfig
 from perception.audio.gcc import inverse_dft_at_lags
 from perception.audio.highpass import HighpassedClip
-from perception.audio.release_click import drop_release_clicks
+from perception.audio.release_click import impact_peaks
 from perception.errors import PerceptionError
 
 N_MICS = 7
@@ -198,9 +198,7 @@ def _detect_onsets(clip: HighpassedClip, cfg: LocaliserConfig, filtered: np.ndar
 
     fs = clip.sample_rate
     n = clip.n_samples
-    peaks = detect_bounce_peaks(clip.audio, int(fs), 0.0, cfg.peak_picker, clip=clip)
-    if cfg.reject_release_click:
-        peaks = drop_release_clicks(peaks)
+    peaks = impact_peaks(clip.audio, fs, cfg.peak_picker, cfg.reject_release_click, clip=clip)
     size = _envelope_window(cfg, fs)
     windows = _search_windows(peaks.times_s, n, cfg, fs)
     # The envelope at sample i averages the squared channel sum over [i - size // 2, i - size // 2 + size); `size`

@@ -51,6 +51,32 @@ def leading_release_clicks(times_s: np.ndarray, levels_db: np.ndarray, min_lead_
     return n
 
 
+def bounce_peaks(audio: np.ndarray, sample_rate: float, picker=None, clip=None):
+    """`perception.audio.features.detect_bounce_peaks` of a clip from time 0 (a `BouncePeaks`, release clicks
+    included). With `clip` (the clip's `HighpassedClip`), computed once per picker setting and kept on the clip, so
+    the features that share it (the GCC crop, the localiser) pick the peaks once.
+
+    Args:
+        audio: (C, N) or (N,) samples. sample_rate: Hz. picker: a `PeakPickerConfig` (None: the default).
+    """
+    from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
+
+    picker = picker if picker is not None else PeakPickerConfig()
+    if clip is None:
+        return detect_bounce_peaks(audio, int(sample_rate), 0.0, picker)
+    key = ("bounce_peaks", picker, int(sample_rate))
+    if key not in clip.derived:
+        clip.derived[key] = detect_bounce_peaks(audio, int(sample_rate), 0.0, picker, clip=clip)
+    return clip.derived[key]
+
+
+def impact_peaks(audio: np.ndarray, sample_rate: float, picker=None, reject_release_click: bool = True, clip=None):
+    """The clip's impact peaks (a `BouncePeaks`): `bounce_peaks` without the leading release clicks, or with them
+    when `reject_release_click` is False (settings saved before the rule)."""
+    peaks = bounce_peaks(audio, sample_rate, picker, clip)
+    return drop_release_clicks(peaks) if reject_release_click else peaks
+
+
 def drop_release_clicks(peaks):
     """`peaks` (a `BouncePeaks`) without its leading release clicks (the same object when there are none)."""
     from perception.audio.features import BouncePeaks
@@ -61,4 +87,5 @@ def drop_release_clicks(peaks):
     return BouncePeaks(peaks.times_s[n:], peaks.levels_db[n:], peaks.noise_floor)
 
 
-__all__ = ["MARGIN_DB", "MAX_LEAD_S", "MIN_LEAD_S", "drop_release_clicks", "leading_release_clicks"]
+__all__ = ["MARGIN_DB", "MAX_LEAD_S", "MIN_LEAD_S", "bounce_peaks", "drop_release_clicks", "impact_peaks",
+           "leading_release_clicks"]

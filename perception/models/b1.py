@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from perception.audio.features import PeakPickerConfig, detect_bounce_peaks
-from perception.audio.release_click import drop_release_clicks
+from perception.audio.features import PeakPickerConfig
+from perception.audio.release_click import impact_peaks
 from perception.data.observation import Calibration, Observation, ObservationError
 from perception.models.base import EndPointModel, Prediction, register
 from perception.vision.track_features import end_velocity, n_real_points
@@ -66,9 +66,7 @@ class B1(EndPointModel):
 
     def bounce_duration_s(self, observation: Observation) -> float:
         """First to last impact peak of the observation's audio (s); 0 with fewer than two peaks."""
-        peaks = detect_bounce_peaks(observation.audio, observation.sample_rate, 0.0, self.peak_picker)
-        if self.reject_release_click:
-            peaks = drop_release_clicks(peaks)
+        peaks = impact_peaks(observation.audio, observation.sample_rate, self.peak_picker, self.reject_release_click)
         d = peaks.duration_s
         return float(d) if np.isfinite(d) else 0.0
 
