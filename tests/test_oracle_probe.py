@@ -1,0 +1,79 @@
+"""The oracle probe (`perception.oracle_probe`): its truth columns against the drops' own truth and the materials
+table, its report, and its refusal of an ideal-sensor dataset."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from perception.data.observation import ObservationDataset
+from perception.oracle_probe import ORACLES, ProbeError, impact_columns, main, table_columns
+from sim.realism.materials import MATERIALS
+
+
+@pytest.fixture(scope="module")
+def realistic_dataset(tmp_path_factory):
+    from datagen.generate import generate
+
+    out = tmp_path_factory.mktemp("realistic") / "ds"
+    res = generate("cube_30cm", 6, 70_200, out, workers=1, progress=False, log=lambda msg: None)
+    assert res.complete
+    return out
+
+
+def test_table_columns_name_one_material_with_its_factors(realistic_dataset):
+    ds = ObservationDataset(realistic_dataset)
+    cols, names = table_columns(ds)
+    assert cols.shape == (len(ds), 6) and len(names) == 6
+    materials = sorted(MATERIALS)
+    for row in cols:
+        assert row[:4].sum() == 1.0
+        m = MATERIALS[materials[int(np.argmax(row[:4]))]]
+        assert (row[4], row[5]) == (m.friction_factor, m.restitution_factor)
+
+
+def test_impact_columns_are_the_truth_in_the_track_frame(realistic_dataset):
+    ds = ObservationDataset(realistic_dataset)
+    rng = np.random.default_rng(0)
+    last = rng.uniform(0.3, 0.6, (len(ds), 2))
+    ang = rng.uniform(-np.pi, np.pi, len(ds))
+    d = np.column_stack([np.cos(ang), np.sin(ang)])
+    cols, names = impact_columns(ds, last, d)
+    assert cols.shape == (len(ds), 7) and names[-1] == "n_impacts"
+    for i in range(len(ds)):
+        f = ds.truth(i).fields
+        along, across = cols[i, 0], cols[i, 1]
+        xy = last[i] + along * d[i] + across * np.array([-d[i, 1], d[i, 0]])     # back to the world
+        np.testing.assert_allclose(xy, np.asarray(f["first_impact_xy_m"])[:2], atol=1e-12)
+        t_frame = np.asarray(f["frame_times_s"])[int(f["n_observed"]) - 1]
+        assert cols[i, 2] == pytest.approx(f["first_impact_t_s"] - t_frame, abs=1e-12)
+        assert cols[i, 5] == pytest.approx(f["last_impact_t_s"] - t_frame, abs=1e-12)
+        assert cols[i, 6] == f["n_impacts"]
+
+
+def test_the_probe_reports_every_row(realistic_dataset, tmp_path, capsys):
+    report, md = tmp_path / "probe.json", tmp_path / "probe.md"
+    assert main(["--data", str(realistic_dataset), "--eval", str(realistic_dataset), "--folds", "3",
+                 "--report", str(report), "--markdown", str(md)]) == 0
+    result = json.loads(report.read_text())
+    assert [r["oracle"] for r in result["rows"]] == list(ORACLES)
+    widths = [r["n_features"] for r in result["rows"]]
+    assert widths[1] == widths[0] + 6 and widths[2] == widths[0] + 7 and widths[3] == widths[0] + 13
+    for r in result["rows"]:
+        assert len(r["cv_errors_cm"]) == 6 and np.isfinite(r["cv_tde_cm_mean"])
+        assert r["eval_tde_cm_mean"] == pytest.approx(np.mean(r["eval_errors_cm"]))
+    assert md.read_text() in capsys.readouterr().out
+
+
+def test_an_ideal_dataset_is_refused(tiny_dataset, capsys):
+    with pytest.raises(ProbeError, match="ideal"):
+        table_columns(ObservationDataset(tiny_dataset))
+    assert main(["--data", str(tiny_dataset)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 1 and err[-1].startswith("error:") and "ideal" in err[-1]
+
+
+def test_a_missing_checkpoint_is_a_user_error(tiny_dataset, tmp_path, capsys):
+    assert main(["--data", str(tiny_dataset), "--checkpoints", str(tmp_path)]) == 2
+    assert "b6.pt" in capsys.readouterr().err
