@@ -96,14 +96,7 @@ def _last_impact_xy(fields: dict) -> np.ndarray:
 def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, log=print) -> dict:
     """The probe's figures (module docstring): {"data", "eval", "rows": [{"oracle", "n_features",
     "cv_tde_cm_mean", "cv_errors_cm", "eval_tde_cm_mean", "eval_errors_cm"}]} (errors per drop, cm)."""
-    from perception.models.b6 import (
-        cv_error_cm,
-        dataset_design,
-        fit_regressors,
-        from_target,
-        thread_pools,
-        to_target,
-    )
+    from perception.models.b6 import cv_error_cm, dataset_design, fit_regressors, from_target, thread_pools, to_target
 
     cfg = checkpoint_b6.config
     sets = {"data": data} if eval_data is None else {"data": data, "eval": eval_data}

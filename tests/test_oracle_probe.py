@@ -8,13 +8,7 @@ import numpy as np
 import pytest
 
 from perception.data.observation import ObservationDataset
-from perception.oracle_probe import (
-    ORACLES,
-    ProbeError,
-    impact_columns,
-    main,
-    table_columns,
-)
+from perception.oracle_probe import ORACLES, ProbeError, impact_columns, main, table_columns
 from sim.realism.materials import MATERIALS
 
 
