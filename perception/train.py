@@ -10,7 +10,7 @@ Robust training (networks; all off by default; the default checkpoints used --au
 --quality-inputs for the multimodal model, docs/results.md): `--augment` trains on K
 cached perturbed variants per drop (noise 10-60 dB below the impact peak, dead channels, gain/phase mismatch, lost
 frames, track noise, cut tracks: perception.learning.augment); `--modality-dropout P` hides the audio inputs of a
-fraction P of the training examples; `--quality-inputs` (multimodal) feeds the clip SNR, dead-channel count and
+fraction P of the training examples; `--quality-inputs` (multimodal, B5) feeds the clip SNR, dead-channel count and
 track-cut flag to the fusion layer (perception.models.quality). The recipe (augmentation, dropout) is stored in the
 checkpoint's training record, the quality inputs in its state.
 
@@ -134,8 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modality-dropout", type=float, default=0.0,
                    help="multimodal, b5: probability that a training example's audio inputs are hidden (default 0)")
     p.add_argument("--quality-inputs", action="store_true",
-                   help="multimodal (default configuration): read the clip SNR, dead channels and track-cut flag "
-                        "(default: off)")
+                   help="multimodal (default configuration), b5: read the clip SNR, dead channels and track-cut "
+                        "flag (default: off)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
     p.add_argument("--log", type=Path, default=None, help="epoch log CSV (default: the checkpoint's name + .csv)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -172,8 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.modality_dropout > 0 and args.model not in ("multimodal", "b5"):
         return _error(f"--modality-dropout needs a model that reads audio and the track (multimodal, b5), "
                       f"not {args.model}")
-    if args.quality_inputs and (args.model != "multimodal" or args.config != "default"):
-        return _error("--quality-inputs exists for --model multimodal with --config default only")
+    if args.quality_inputs and (args.model not in ("multimodal", "b5") or args.config != "default"):
+        return _error("--quality-inputs exists for --model multimodal or b5 with --config default only")
     if args.threads is not None and args.threads < 1:
         return _error(f"--threads must be at least 1, got {args.threads}")
     if not args.data.is_dir():

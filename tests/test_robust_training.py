@@ -259,9 +259,41 @@ def test_train_cli_refuses_bad_robust_options(tiny_dataset, tmp_path, capsys):
     base = ["--data", str(tiny_dataset), "--out", str(tmp_path / "x.pt")]
     for args, msg in ((["--model", "b3", "--modality-dropout", "0.2"], "--modality-dropout needs a model"),
                       (["--model", "multimodal", "--modality-dropout", "1"], "--modality-dropout must be"),
-                      (["--model", "b5", "--quality-inputs"], "--quality-inputs exists for"),
+                      (["--model", "b4", "--quality-inputs"], "--quality-inputs exists for"),
                       (["--model", "b6", "--augment"], "not b6"),
                       (["--model", "b3", "--augment", "--augment-variants", "0"], "--augment-variants must be")):
         assert main(base + args) == 2
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_b5_reads_the_quality_inputs_when_trained_with_them(tiny_dataset, tmp_path):
+    """B5 gets the multimodal model's sensor-quality inputs as an option (a baseline tuned as honestly): trained
+    with them, it round-trips and its output moves when only the quality inputs change; the shipped B5 has none."""
+    import torch
+
+    from perception.learning.checkpoint import load_checkpoint, shipped_checkpoint
+    from perception.models.quality import audio_quality
+    from perception.train import main
+
+    out = tmp_path / "b5q.pt"
+    assert main(["--data", str(tiny_dataset), "--model", "b5", "--out", str(out), "--epochs", "2", "--augment",
+                 "--augment-variants", "2", "--quality-inputs", "--threads", "1", "--no-progress"]) == 0
+    model = load_checkpoint(out)
+    assert model.quality is True and model.net.n_quality == mq.N_QUALITY
+    test = ObservationDataset(tiny_dataset, "test")
+    obs = [test.observation(i) for i in range(len(test))]
+    again = load_checkpoint(out)
+    for a, b in zip(model.predict_batch(obs, test.calibration), again.predict_batch(obs, test.calibration)):
+        np.testing.assert_allclose(a.end_xy_m, b.end_xy_m, atol=1e-12)
+    o = obs[0]
+    feat = model.audio_feature(o)[None]
+    aq = audio_quality(o.audio, o.sample_rate)[None]
+    inputs = model.make_inputs(feat, o.observed_px[None], test.calibration, audio_quality=aq)
+    silent = model.make_inputs(feat, o.observed_px[None], test.calibration,
+                               audio_quality=np.asarray(mq.SILENT_AUDIO_QUALITY, dtype=float)[None])
+    assert len(inputs) == 3 and not torch.equal(inputs[2], silent[2])
+    with torch.no_grad():
+        moved = (model.net(*inputs) - model.net(*silent)).abs().max()
+    assert float(moved) > 1e-5
+    assert load_checkpoint(shipped_checkpoint("b5")).net.n_quality == 0

@@ -181,18 +181,23 @@ class B4SeldLite(nn.Module):
 
 class B5Fusion(nn.Module):
     """B5: B3's encoder output and B4's audio-encoder output (attention-pooled) fused by one linear layer, reshaped
-    to the 70 unseen points."""
+    to the 70 unseen points; with `n_quality`, the sensor-quality inputs (as the multimodal network's) enter that
+    layer too."""
 
-    def __init__(self, n_lags: int, n_srp: int = 0, track_features: int = 7, width: int = 96, dropout: float = 0.1):
+    def __init__(self, n_lags: int, n_srp: int = 0, track_features: int = 7, width: int = 96, dropout: float = 0.1,
+                 n_quality: int = 0):
         super().__init__()
         self.social = B3SocialLite(track_features)
         self.audio = GccAudioEncoder(n_lags, n_srp, width=width, dropout=dropout)
-        self.fuse = nn.Linear(self.social.enc_hidden + self.audio.out_dim, POST * 2)
+        self.n_quality = n_quality
+        self.fuse = nn.Linear(self.social.enc_hidden + self.audio.out_dim + n_quality, POST * 2)
 
-    def forward(self, audio: torch.Tensor, track: torch.Tensor) -> torch.Tensor:
+    def forward(self, audio: torch.Tensor, track: torch.Tensor, quality: torch.Tensor | None = None) -> torch.Tensor:
         _, a = self.audio(audio)
-        v = self.social.encode(track)
-        return self.fuse(torch.cat([v, a], dim=-1)).view(-1, POST, 2)
+        parts = [self.social.encode(track), a]
+        if self.n_quality:
+            parts.append(quality)          # (B, n_quality)
+        return self.fuse(torch.cat(parts, dim=-1)).view(-1, POST, 2)
 
 
 def count_parameters(net: nn.Module) -> int:

@@ -195,8 +195,8 @@ class NetworkModel(EndPointModel):
                 raise ValueError("the 'paper' configuration needs the dataset's track normaliser")
         self.localisation = LocalisationInput.from_dict(localisation) if self.uses_localisation else None
         if quality and not (self.supports_quality and config == "default"):
-            raise ValueError(f"the quality inputs exist for the default multimodal model only, not {self.name!r} "
-                             f"({config})")
+            raise ValueError(f"the quality inputs exist for the default multimodal model and B5 only, not "
+                             f"{self.name!r} ({config})")
         self.quality = bool(quality)
         self.net = self.build_net()
         if state_dict is not None:
@@ -474,9 +474,11 @@ class B4Model(NetworkModel):
 @register
 class B5Model(NetworkModel):
     name = "b5"
+    supports_quality = True
 
     def build_net(self):
-        return nets.B5Fusion(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD), **self.net_kwargs)
+        return nets.B5Fusion(self.gcc.n_lags, len(mi.SRP_AZIMUTHS_RAD),
+                             n_quality=mq.N_QUALITY if self.quality else 0, **self.net_kwargs)
 
 
 NETWORK_MODELS = ("multimodal", "b2", "b3", "b4", "b5")
