@@ -87,6 +87,8 @@ LOCKBOXES: dict[str, LockboxSpec] = {
     "prism_30cm": LockboxSpec("prism_30cm", "prism_30cm", "lockbox_prism_30cm", 400),
     # The three above were scored with the checkpoints of 2026-12-21; models trained after them are scored here.
     "cube_30cm_2": LockboxSpec("cube_30cm_2", "cube_30cm", "lockbox2_cube_30cm", 400),
+    # cube_30cm_2 was scored with the checkpoints of 2026-12-21 evening; the baselines retrained after it are here.
+    "cube_30cm_3": LockboxSpec("cube_30cm_3", "cube_30cm", "lockbox3_cube_30cm", 400),
 }
 """The project's lockboxes, one per scenario (docs/seeds.md's lockbox blocks)."""
 

@@ -90,6 +90,8 @@ SEED_BLOCKS: tuple[SeedBlock, ...] = (
     SeedBlock("lockbox_prism_30cm", 2_200_000, 2_300_000, "lockbox", "prism_30cm lockbox, as above"),
     SeedBlock("lockbox2_cube_30cm", 2_300_000, 2_400_000, "lockbox",
               "second cube_30cm lockbox, for models trained after the first lockboxes were scored (2026-12-21)"),
+    SeedBlock("lockbox3_cube_30cm", 2_400_000, 2_500_000, "lockbox",
+              "third cube_30cm lockbox, for the baselines retrained after the second was scored (2026-12-22)"),
 )
 """Every reserved block, in seed order."""
 

@@ -245,11 +245,12 @@ def test_the_preset_must_be_the_specs(tmp_path, capsys):
 def test_the_project_lockboxes_follow_the_seed_registry():
     from rig.seeds import block
 
-    # one per scenario, and a second cube_30cm one for the models trained after the first three were scored
-    assert set(lockbox.LOCKBOXES) == {"cube_30cm", "cube_35cm", "prism_30cm", "cube_30cm_2"}
+    # one per scenario, then further cube_30cm ones for models trained after the earlier ones were scored
+    assert set(lockbox.LOCKBOXES) == {"cube_30cm", "cube_35cm", "prism_30cm", "cube_30cm_2", "cube_30cm_3"}
     for name, spec in lockbox.LOCKBOXES.items():
         b = block(spec.block)
-        expected = f"lockbox2_{spec.scenario}" if name == f"{spec.scenario}_2" else f"lockbox_{name}"
+        k = name.rsplit("_", 1)[-1] if name.startswith(f"{spec.scenario}_") else ""
+        expected = f"lockbox{k}_{spec.scenario}" if k else f"lockbox_{name}"
         assert b.kind == "lockbox" and spec.block == expected and spec.preset == "realistic"
         # the scenario the lockbox is simulated from is the bundled realistic one
         text = (lockbox.ROOT / "scenarios" / f"{spec.scenario}.yaml").read_text()
