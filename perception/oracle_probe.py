@@ -9,8 +9,9 @@ checkpoint's features, hyper-parameters and target frame, refitted) were also to
 
 - `table`: the drop's table-top material (one-hot) and its friction and restitution factors
   (`sim.realism.materials`; drawn per drop under `realistic`), or
-- `impacts`: where and when the first and the last impact were (the physics' contact events: perfect impact
-  localisation), relative to the last observed track point and frame, plus the number of impacts, or
+- `impacts`: where and when the first impact and the last impact that the recording holds were (perfect
+  localisation of what can be heard), relative to the last observed track point and frame, plus the number of
+  impact peaks heard, or
 - `both`,
 
 how low would its mean end error go? Rows are scored by K-fold cross-validation over `--data` (all its splits),
@@ -61,36 +62,64 @@ def table_columns(ds) -> tuple[np.ndarray, list[str]]:
                                                                               "restitution_factor"]
 
 
-def impact_columns(ds, last_xy: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """(n, 7) the first and last impacts' xy (m, along and across the direction of travel from the last observed
-    point), their times after the last observed frame (s), and the number of impacts, from each drop's truth."""
+CLICK_GUARD_S = 0.01
+"""A recorded peak more than this before the physics' first impact is the gripper's release click (s)."""
+
+
+def audible_impact_times(fields: dict, av_offset_s: float = 0.0) -> np.ndarray:
+    """(P,) sim times (s) of the impact peaks a drop's recording holds: the generator's peak times
+    (`audio_peak_times_s`, clip time) less the drop's audio-video offset, without the release click.
+
+    The physics' own last contact (`last_impact_t_s`) is no such time: the object's last micro-contacts while it
+    slides to rest are inaudible, and it lies a median 0.3 cm from the end (SR, 2026-12-22), so an oracle built on it
+    would hand the model the answer."""
+    t = np.asarray(fields["audio_peak_times_s"], dtype=float) - float(av_offset_s)
+    return t[t >= float(fields["first_impact_t_s"]) - CLICK_GUARD_S]
+
+
+def av_offsets(ds) -> np.ndarray:
+    """(n,) each drop's drawn audio-video offset (s; 0 under the ideal sensors)."""
+    from sim.realism.draw import draw_sensors
+    from sim.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(ds.drops.manifest["scenario"])
+    draws = [draw_sensors(sc.sensors, seed, sc.table.center_xy_m, sc.table.size_m) for seed in ds.seeds]
+    return np.array([0.0 if d is None else d.camera.av_offset_s for d in draws])
+
+
+def impact_columns(ds, last_xy: np.ndarray, direction: np.ndarray, offsets_s: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, list[str]]:
+    """(n, 7) the true xy of the first impact and of the last audible one (m, along and across the direction of
+    travel from the last observed point), their times after the last observed frame (s), and the number of impact
+    peaks heard (`audible_impact_times`), from each drop's truth; `offsets_s`: (n,) the drops' audio-video offsets
+    (default `av_offsets`)."""
+    offsets_s = av_offsets(ds) if offsets_s is None else np.asarray(offsets_s, dtype=float)
     rows = []
     for i in range(len(ds)):
         f = ds.truth(i).fields
         n_obs = int(f["n_observed"])
         t_last_frame = float(np.asarray(f["frame_times_s"], dtype=float)[max(n_obs - 1, 0)])
+        heard = audible_impact_times(f, offsets_s[i])
+        t_first = float(f["first_impact_t_s"])
+        t_heard = float(heard[-1]) if len(heard) else t_first
         d = direction[i]
         row = []
-        for key_xy, key_t in (("first_impact_xy_m", "first_impact_t_s"), ("last_impact_xy_m", "last_impact_t_s")):
-            if key_xy == "last_impact_xy_m":
-                xy = _last_impact_xy(f)
-            else:
-                xy = np.asarray(f[key_xy], dtype=float)[:2]
+        for xy, t_event in ((np.asarray(f["first_impact_xy_m"], dtype=float)[:2], t_first),
+                            (_true_xy_at(f, t_heard), t_heard)):
             o = xy - last_xy[i]
-            row += [float(o @ d), float(d[0] * o[1] - d[1] * o[0]), float(f[key_t]) - t_last_frame]
-        row.append(float(f["n_impacts"]))
+            row += [float(o @ d), float(d[0] * o[1] - d[1] * o[0]), t_event - t_last_frame]
+        row.append(float(len(heard)))
         rows.append(row)
-    names = ["first_impact_along_m", "first_impact_across_m", "first_impact_dt_s", "last_impact_along_m",
-             "last_impact_across_m", "last_impact_dt_s", "n_impacts"]
+    names = ["first_impact_along_m", "first_impact_across_m", "first_impact_dt_s", "last_heard_along_m",
+             "last_heard_across_m", "last_heard_dt_s", "n_heard"]
     return np.asarray(rows, dtype=float), names
 
 
-def _last_impact_xy(fields: dict) -> np.ndarray:
-    """The object's true xy at the last impact's time (m), from its true trajectory."""
+def _true_xy_at(fields: dict, t_s: float) -> np.ndarray:
+    """The object's true xy at sim time `t_s` (m), linearly interpolated along its true trajectory."""
     t = np.asarray(fields["true_t_s"], dtype=float)
     p = np.asarray(fields["true_position_m"], dtype=float)
-    k = int(np.clip(np.searchsorted(t, float(fields["last_impact_t_s"])), 0, len(t) - 1))
-    return p[k, :2]
+    return np.array([np.interp(t_s, t, p[:, 0]), np.interp(t_s, t, p[:, 1])])
 
 
 def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, log=print) -> dict:
@@ -105,7 +134,7 @@ def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, lo
         tab, _ = table_columns(ds)                      # first: it refuses an ideal dataset
         log(f"features of {len(ds)} drops of {ds.path}")
         X, _, last, d, _, end = dataset_design(ds, cfg, progress=False)
-        imp, _ = impact_columns(ds, last, d)
+        imp, _ = impact_columns(ds, last, d, av_offsets(ds))
         design[key] = {"robot inputs": X, "table": np.hstack([X, tab]), "impacts": np.hstack([X, imp]),
                        "both": np.hstack([X, tab, imp]), "last": last, "d": d, "end": end}
     out = {"data": str(data.path), "eval": str(eval_data.path) if eval_data is not None else None,

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from perception.data.observation import ObservationDataset
-from perception.oracle_probe import ORACLES, ProbeError, impact_columns, main, table_columns
+from perception.oracle_probe import (ORACLES, ProbeError, audible_impact_times, av_offsets, impact_columns, main,
+                                     table_columns)
 from sim.realism.materials import MATERIALS
 
 
@@ -39,17 +40,32 @@ def test_impact_columns_are_the_truth_in_the_track_frame(realistic_dataset):
     last = rng.uniform(0.3, 0.6, (len(ds), 2))
     ang = rng.uniform(-np.pi, np.pi, len(ds))
     d = np.column_stack([np.cos(ang), np.sin(ang)])
-    cols, names = impact_columns(ds, last, d)
-    assert cols.shape == (len(ds), 7) and names[-1] == "n_impacts"
+    offsets = av_offsets(ds)
+    assert np.all(np.abs(offsets) <= 0.03) and np.any(offsets != 0)        # the realistic preset's +-30 ms
+    cols, names = impact_columns(ds, last, d, offsets)
+    assert cols.shape == (len(ds), 7) and names[-1] == "n_heard"
+    side = lambda i: np.array([-d[i, 1], d[i, 0]])                         # noqa: E731
     for i in range(len(ds)):
         f = ds.truth(i).fields
-        along, across = cols[i, 0], cols[i, 1]
-        xy = last[i] + along * d[i] + across * np.array([-d[i, 1], d[i, 0]])     # back to the world
+        xy = last[i] + cols[i, 0] * d[i] + cols[i, 1] * side(i)             # back to the world
         np.testing.assert_allclose(xy, np.asarray(f["first_impact_xy_m"])[:2], atol=1e-12)
         t_frame = np.asarray(f["frame_times_s"])[int(f["n_observed"]) - 1]
         assert cols[i, 2] == pytest.approx(f["first_impact_t_s"] - t_frame, abs=1e-12)
-        assert cols[i, 5] == pytest.approx(f["last_impact_t_s"] - t_frame, abs=1e-12)
-        assert cols[i, 6] == f["n_impacts"]
+        heard = audible_impact_times(f, offsets[i])
+        assert cols[i, 6] == len(heard) and cols[i, 5] == pytest.approx(heard[-1] - t_frame, abs=1e-12)
+        # the last heard impact is on the true path at that time: between two samples of the trajectory
+        xy = last[i] + cols[i, 3] * d[i] + cols[i, 4] * side(i)
+        t, p = np.asarray(f["true_t_s"]), np.asarray(f["true_position_m"])[:, :2]
+        k = int(np.searchsorted(t, heard[-1]))
+        assert np.linalg.norm(xy - p[k - 1]) + np.linalg.norm(xy - p[k]) == pytest.approx(
+            np.linalg.norm(p[k] - p[k - 1]), abs=1e-9)
+
+
+def test_audible_impacts_are_the_recorded_peaks_without_the_click_in_sim_time():
+    fields = {"audio_peak_times_s": np.array([0.004, 0.2535, 0.4015, 0.5215]), "first_impact_t_s": 0.245}
+    np.testing.assert_allclose(audible_impact_times(fields, 0.0075), [0.246, 0.394, 0.514], atol=1e-12)
+    np.testing.assert_allclose(audible_impact_times(fields, -0.0025), [0.256, 0.404, 0.524], atol=1e-12)
+    assert len(audible_impact_times({"audio_peak_times_s": np.array([0.1]), "first_impact_t_s": 0.245})) == 0
 
 
 def test_the_probe_reports_every_row(realistic_dataset, tmp_path, capsys):
