@@ -124,7 +124,9 @@ def _true_xy_at(fields: dict, t_s: float) -> np.ndarray:
 
 def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, log=print) -> dict:
     """The probe's figures (module docstring): {"data", "eval", "rows": [{"oracle", "n_features",
-    "cv_tde_cm_mean", "cv_errors_cm", "eval_tde_cm_mean", "eval_errors_cm"}]} (errors per drop, cm)."""
+    "cv_tde_cm_mean", "cv_errors_cm", "eval_tde_cm_mean", "eval_errors_cm"}], "after_last_heard_cm": {set: {"median",
+    "mean", "p90"}}} (errors per drop, cm; the last entry: how far each drop's object ends from where it was at the
+    last impact its recording holds)."""
     from perception.models.b6 import cv_error_cm, dataset_design, fit_regressors, from_target, thread_pools, to_target
 
     cfg = checkpoint_b6.config
@@ -138,7 +140,13 @@ def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, lo
         design[key] = {"robot inputs": X, "table": np.hstack([X, tab]), "impacts": np.hstack([X, imp]),
                        "both": np.hstack([X, tab, imp]), "last": last, "d": d, "end": end}
     out = {"data": str(data.path), "eval": str(eval_data.path) if eval_data is not None else None,
-           "target_frame": cfg.target_frame, "regressor": dict(cfg.regressor), "folds": folds, "rows": []}
+           "target_frame": cfg.target_frame, "regressor": dict(cfg.regressor), "folds": folds, "rows": [],
+           "after_last_heard_cm": {}}
+    for key, D in design.items():
+        heard = D["impacts"][:, -4:-2]                  # the last heard impact, along and across (m)
+        gap = np.linalg.norm(D["last"] + from_target(heard, D["d"], "track") - D["end"], axis=1) * 100
+        out["after_last_heard_cm"][key] = {"median": float(np.median(gap)), "mean": float(gap.mean()),
+                                           "p90": float(np.percentile(gap, 90))}
     D = design["data"]
     for name in ORACLES:
         cv, err = cv_error_cm(D[name], D["last"], D["d"], D["end"], cfg.regressor, cfg.target_frame, folds, seed)
@@ -170,13 +178,16 @@ def markdown(result: dict) -> str:
         head += f" fitted on it, scored on {Path(result['eval']).name} (cm) | p vs robot inputs |"
         sep += "---|---|"
     lines = [head, sep]
+    notes = [f"{Path(result[k]).name}: the object ends a median {g['median']:.1f} cm (mean {g['mean']:.1f}, 90th "
+             f"percentile {g['p90']:.1f}) from where it was at the last impact the recording holds"
+             for k, g in result.get("after_last_heard_cm", {}).items()]
     for r in result["rows"]:
         line = f"| {r['oracle']} | {r['n_features']} | {r['cv_tde_cm_mean']:.2f} |"
         if ev:
             p = None if r is base else paired_p_value(r["eval_errors_cm"], base["eval_errors_cm"])
             line += f" {r['eval_tde_cm_mean']:.2f} | {'-' if p is None else f'{p:.2g}'} |"
         lines.append(line)
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + "".join(f"\n{n}\n" for n in notes)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -80,6 +80,17 @@ def test_the_probe_reports_every_row(realistic_dataset, tmp_path, capsys):
         assert len(r["cv_errors_cm"]) == 6 and np.isfinite(r["cv_tde_cm_mean"])
         assert r["eval_tde_cm_mean"] == pytest.approx(np.mean(r["eval_errors_cm"]))
     assert md.read_text() in capsys.readouterr().out
+    # how far the object ends from its place at the last heard impact, straight from the truth
+    ds = ObservationDataset(realistic_dataset)
+    gaps = []
+    for i, off in enumerate(av_offsets(ds)):
+        f = ds.truth(i).fields
+        t = audible_impact_times(f, off)[-1]
+        xy = [np.interp(t, f["true_t_s"], np.asarray(f["true_position_m"])[:, k]) for k in (0, 1)]
+        gaps.append(100 * np.linalg.norm(np.subtract(xy, f["end_xy_m"])))
+    for key in ("data", "eval"):
+        assert result["after_last_heard_cm"][key]["median"] == pytest.approx(np.median(gaps), abs=1e-9)
+        assert result["after_last_heard_cm"][key]["mean"] == pytest.approx(np.mean(gaps), abs=1e-9)
 
 
 def test_an_ideal_dataset_is_refused(tiny_dataset, capsys):
