@@ -12,8 +12,8 @@ Report layout::
 look, `ask_for_help_rate` trials that asked for help; each over the trials finished. The demo rewrites the report
 after every trial: on a rig without ground truth (a real arm) a grasp is "grasped_unverified" and the end error and
 true end are null (unknown). `message` is the recovery's own words for a trial that asked for help (which check or
-monitor stopped it, with its figures) and "" for a grasp. `complete` is false until all `trials_planned` have run (an interrupted run keeps its
-finished trials and stays incomplete).
+monitor stopped it, with its figures) and "" for a grasp. `complete` is false until all `trials_planned` have run
+(an interrupted run keeps its finished trials and stays incomplete).
 """
 from __future__ import annotations
 
