@@ -9,7 +9,7 @@ Every network maps model inputs (built by `perception.models.inputs`) to traject
 | `B2DelayCNN` | waveform crop (B, S, 7) | (B, 135, 2) table plane, rel. to the reference point |
 | `B3SocialLite` | track (B, 65, 7) | (B, 70, 2) rel. to the last observed point |
 | `B4SeldLite` | GCC + SRP frames | (B, 135, 2) rel. to the reference point |
-| `B5Fusion` | GCC + SRP frames, track | (B, 70, 2) rel. to the last observed point |
+| `B5Fusion` | GCC + SRP frames, track (optionally the quality inputs, B, 4) | (B, 70, 2) rel. to the last observed point |
 
 Table-plane outputs are in units of `perception.models.inputs.XY_SCALE_M` (0.1 m).
 """
