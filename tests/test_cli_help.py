@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CLIS = ["demo.run", "demo.record", "demo.calibrate", "sim.drop", "sim.drop_stats", "perception.dataset",
         "perception.train", "perception.evaluate", "perception.finetune", "perception.ensemble",
-        "perception.models.b6", "perception.robustness", "perception.lockbox"]
+        "perception.models.b6", "perception.robustness", "perception.lockbox", "perception.oracle_probe"]
 SUBCOMMANDS = {"perception.dataset": ["generate", "stats", "verify", "import-authors"], "perception.models.b6": [],
                "demo.calibrate": ["sync", "hand-eye"], "perception.lockbox": ["status", "generate", "score"]}
 BENCHES = ["sim_throughput", "dataset_throughput", "inference", "training", "episode", "soak", "cli_help",
