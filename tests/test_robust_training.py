@@ -269,7 +269,7 @@ def test_train_cli_refuses_bad_robust_options(tiny_dataset, tmp_path, capsys):
 
 def test_b5_reads_the_quality_inputs_when_trained_with_them(tiny_dataset, tmp_path):
     """B5 gets the multimodal model's sensor-quality inputs as an option (a baseline tuned as honestly): trained
-    with them, it round-trips and its output moves when only the quality inputs change; the shipped B5 has none."""
+    with them, it round-trips and its output moves when only the quality inputs change."""
     import torch
 
     from perception.learning.checkpoint import load_checkpoint, shipped_checkpoint
@@ -296,4 +296,5 @@ def test_b5_reads_the_quality_inputs_when_trained_with_them(tiny_dataset, tmp_pa
     with torch.no_grad():
         moved = (model.net(*inputs) - model.net(*silent)).abs().max()
     assert float(moved) > 1e-5
-    assert load_checkpoint(shipped_checkpoint("b5")).net.n_quality == 0
+    assert load_checkpoint(shipped_checkpoint("ideal/b5")).net.n_quality == 0        # trained before the option
+    assert load_checkpoint(shipped_checkpoint("b5")).net.n_quality == mq.N_QUALITY   # chosen on SR val, 2026-12-22
