@@ -37,22 +37,27 @@ class ProbeError(ValueError):
     """A dataset or checkpoint the probe cannot use."""
 
 
-def table_columns(ds) -> tuple[np.ndarray, list[str]]:
-    """(n, 6) the drops' table material one-hot (sorted names) and its friction and restitution factors, from the
-    dataset scenario's sensor draws of each seed.
+def sensor_draws(ds) -> list:
+    """Each drop's `sim.realism.draw.SensorDraw` under the dataset's scenario (None for each under `ideal`)."""
+    from sim.realism.draw import draw_sensors
+    from sim.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(ds.drops.manifest["scenario"])
+    return [draw_sensors(sc.sensors, seed, sc.table.center_xy_m, sc.table.size_m) for seed in ds.seeds]
+
+
+def table_columns(ds, draws: list | None = None) -> tuple[np.ndarray, list[str]]:
+    """(n, 6) the drops' table material one-hot (sorted names) and its friction and restitution factors, from
+    `draws` (default `sensor_draws`).
 
     Raises:
         ProbeError: the dataset's scenario draws nothing (the `ideal` preset: one table for every drop).
     """
-    from sim.realism.draw import draw_sensors
     from sim.realism.materials import MATERIALS
-    from sim.scenario import scenario_from_dict
 
-    sc = scenario_from_dict(ds.drops.manifest["scenario"])
     names = sorted(MATERIALS)
     rows = []
-    for seed in ds.seeds:
-        draw = draw_sensors(sc.sensors, seed, sc.table.center_xy_m, sc.table.size_m)
+    for draw in sensor_draws(ds) if draws is None else draws:
         if draw is None:
             raise ProbeError(f"{ds.path}: its scenario uses the ideal sensors, whose table never changes; the table "
                              f"oracle needs a realistic dataset")
@@ -77,13 +82,10 @@ def audible_impact_times(fields: dict, av_offset_s: float = 0.0) -> np.ndarray:
     return t[t >= float(fields["first_impact_t_s"]) - CLICK_GUARD_S]
 
 
-def av_offsets(ds) -> np.ndarray:
-    """(n,) each drop's drawn audio-video offset (s; 0 under the ideal sensors)."""
-    from sim.realism.draw import draw_sensors
-    from sim.scenario import scenario_from_dict
-
-    sc = scenario_from_dict(ds.drops.manifest["scenario"])
-    draws = [draw_sensors(sc.sensors, seed, sc.table.center_xy_m, sc.table.size_m) for seed in ds.seeds]
+def av_offsets(ds, draws: list | None = None) -> np.ndarray:
+    """(n,) each drop's drawn audio-video offset (s; 0 under the ideal sensors), from `draws` (default
+    `sensor_draws`)."""
+    draws = sensor_draws(ds) if draws is None else draws
     return np.array([0.0 if d is None else d.camera.av_offset_s for d in draws])
 
 
@@ -93,6 +95,8 @@ def impact_columns(ds, last_xy: np.ndarray, direction: np.ndarray, offsets_s: np
     travel from the last observed point), their times after the last observed frame (s), and the number of impact
     peaks heard (`audible_impact_times`), from each drop's truth; `offsets_s`: (n,) the drops' audio-video offsets
     (default `av_offsets`)."""
+    from perception.models.b6 import to_target
+
     offsets_s = av_offsets(ds) if offsets_s is None else np.asarray(offsets_s, dtype=float)
     rows = []
     for i in range(len(ds)):
@@ -102,12 +106,11 @@ def impact_columns(ds, last_xy: np.ndarray, direction: np.ndarray, offsets_s: np
         heard = audible_impact_times(f, offsets_s[i])
         t_first = float(f["first_impact_t_s"])
         t_heard = float(heard[-1]) if len(heard) else t_first
-        d = direction[i]
         row = []
         for xy, t_event in ((np.asarray(f["first_impact_xy_m"], dtype=float)[:2], t_first),
                             (_true_xy_at(f, t_heard), t_heard)):
-            o = xy - last_xy[i]
-            row += [float(o @ d), float(d[0] * o[1] - d[1] * o[0]), t_event - t_last_frame]
+            along, across = to_target((xy - last_xy[i])[None], direction[i][None], "track")[0]
+            row += [float(along), float(across), t_event - t_last_frame]
         row.append(float(len(heard)))
         rows.append(row)
     names = ["first_impact_along_m", "first_impact_across_m", "first_impact_dt_s", "last_heard_along_m",
@@ -127,16 +130,17 @@ def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, lo
     "cv_tde_cm_mean", "cv_errors_cm", "eval_tde_cm_mean", "eval_errors_cm"}], "after_last_heard_cm": {set: {"median",
     "mean", "p90"}}} (errors per drop, cm; the last entry: how far each drop's object ends from where it was at the
     last impact its recording holds)."""
-    from perception.models.b6 import cv_error_cm, dataset_design, fit_regressors, from_target, thread_pools, to_target
+    from perception.models.b6 import B6, cv_error_cm, dataset_design, fit_regressors, from_target, to_target
 
     cfg = checkpoint_b6.config
     sets = {"data": data} if eval_data is None else {"data": data, "eval": eval_data}
     design = {}
     for key, ds in sets.items():
-        tab, _ = table_columns(ds)                      # first: it refuses an ideal dataset
+        draws = sensor_draws(ds)
+        tab, _ = table_columns(ds, draws)               # first: it refuses an ideal dataset
         log(f"features of {len(ds)} drops of {ds.path}")
         X, _, last, d, _, end = dataset_design(ds, cfg, progress=False)
-        imp, _ = impact_columns(ds, last, d, av_offsets(ds))
+        imp, _ = impact_columns(ds, last, d, av_offsets(ds, draws))
         design[key] = {"robot inputs": X, "table": np.hstack([X, tab]), "impacts": np.hstack([X, imp]),
                        "both": np.hstack([X, tab, imp]), "last": last, "d": d, "end": end}
     out = {"data": str(data.path), "eval": str(eval_data.path) if eval_data is not None else None,
@@ -156,9 +160,8 @@ def probe(data, checkpoint_b6, eval_data=None, folds: int = 5, seed: int = 0, lo
             E = design["eval"]
             regs = fit_regressors(D[name], to_target(D["end"] - D["last"], D["d"], cfg.target_frame), cfg.regressor,
                                   seed)
-            with thread_pools().limit(limits=1):
-                o = np.column_stack([r.predict(E[name]) for r in regs])
-            e = np.linalg.norm(E["last"] + from_target(o, E["d"], cfg.target_frame) - E["end"], axis=1) * 100
+            fitted = B6(cfg, regs, [f"x{k}" for k in range(D[name].shape[1])])
+            e = np.linalg.norm(fitted.predict_features(E[name], E["last"], E["d"]) - E["end"], axis=1) * 100
             row["eval_tde_cm_mean"], row["eval_errors_cm"] = float(e.mean()), e.tolist()
         log(f"  {name:13s} {row['n_features']:3d} features: CV {cv:.2f} cm"
             + (f", {eval_data.path.name} {row['eval_tde_cm_mean']:.2f} cm" if eval_data is not None else ""))
